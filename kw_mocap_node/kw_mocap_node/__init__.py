@@ -1,0 +1,1 @@
+"""Vicon CSV ingest, sagittal projection, derivatives, replay and parameter estimation for the kneed walker."""

@@ -1,0 +1,1 @@
+"""The kneed walker model (thesis Chapter 3), free of ROS."""

@@ -1,0 +1,27 @@
+"""Build script of the kw_sim_node ament_python package."""
+from setuptools import find_packages, setup
+
+PACKAGE = "kw_sim_node"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["**/*.yaml", "**/*.urdf", "**/*.json"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Kneed walker maintainers",
+    maintainer_email="maintainers@kneed-walker.invalid",
+    description="The kneed passive dynamic walker: model library (walker), analysis CLI and the simulation node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "kw_sim_node = kw_sim_node.sim_node:main",
+            "kw_walker = kw_sim_node.walker.cli:main",
+        ],
+    },
+)
