@@ -1,0 +1,74 @@
+"""The one place that maps the model's angles onto the robot's joints.
+
+The model (thesis Fig. 3-1) describes a step with three absolute link angles, each measured
+from the true vertical, positive when the link's lower end is ahead of its upper end (the
+walker moves towards +x):
+
+- q1: the stance leg, one straight link from the stance foot to the hip;
+- q2: the swing thigh; q3: the swing shank.
+
+The robot has two leg pairs, the inner pair (the two inner legs, one link in the model) and
+the outer pair. Which pair stands changes at every heel strike. The robot's joints, as
+published on ``/joint_states`` (sensor_msgs/JointState) and written in the URDF, are:
+
+- ``inner_hip``, ``outer_hip``: the thigh's angle from the vertical hip frame (the hip frame
+  keeps gravity's vertical, it has no torso to follow), rad, positive when the knee is
+  ahead of the hip (flexion). URDF axis (0, -1, 0) in the ROS frame x forward, y left, z up.
+- ``inner_knee``, ``outer_knee``: knee flexion, thigh angle minus shank angle, rad, 0 with
+  the leg straight and positive when the shank trails the thigh. URDF axis (0, 1, 0). The
+  knee cap keeps it at or above 0.
+
+A stance leg is straight, so its knee is 0 and its hip is q1. Velocities follow the same
+maps. Nothing here depends on ROS, so the simulator, the motion capture and the tests share it.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import Sequence
+
+JOINT_NAMES: tuple[str, str, str, str] = ("inner_hip", "inner_knee", "outer_hip", "outer_knee")
+"""The order of the joints in every JointState this project publishes."""
+
+
+class LegPair(IntEnum):
+    """A pair of legs of the robot; the values match the kw_msgs LEG_PAIR_* constants."""
+
+    INNER = 0
+    OUTER = 1
+
+    def other(self) -> "LegPair":
+        """Return the other pair (the one that swings when this one stands)."""
+        return LegPair.OUTER if self is LegPair.INNER else LegPair.INNER
+
+
+def _pair_joints(thigh: float, shank: float) -> tuple[float, float]:
+    """Hip and knee of one pair from its thigh and shank angles from the vertical."""
+    return thigh, thigh - shank
+
+
+def joint_positions(q: Sequence[float], stance: LegPair) -> list[float]:
+    """Joint positions in ``JOINT_NAMES`` order from the model angles (q1, q2, q3), rad."""
+    q1, q2, q3 = q
+    stance_joints = _pair_joints(q1, q1)
+    swing_joints = _pair_joints(q2, q3)
+    inner, outer = (stance_joints, swing_joints) if stance is LegPair.INNER else (swing_joints, stance_joints)
+    return [inner[0], inner[1], outer[0], outer[1]]
+
+
+def joint_velocities(dq: Sequence[float], stance: LegPair) -> list[float]:
+    """Joint velocities in ``JOINT_NAMES`` order from the model rates (dq1, dq2, dq3), rad/s.
+
+    The maps are linear, so the rates map exactly as the angles do.
+    """
+    return joint_positions(dq, stance)
+
+
+def model_angles(positions: Sequence[float], stance: LegPair) -> tuple[float, float, float]:
+    """Invert :func:`joint_positions`: (q1, q2, q3) from joint positions in ``JOINT_NAMES`` order.
+
+    The stance pair's knee is taken as given (it should be 0); only its hip enters q1.
+    """
+    inner_hip, inner_knee, outer_hip, outer_knee = positions
+    if stance is LegPair.INNER:
+        return inner_hip, outer_hip, outer_hip - outer_knee
+    return outer_hip, inner_hip, inner_hip - inner_knee
