@@ -1,0 +1,1 @@
+"""Tools of the kneed walker stack that belong to no single node."""

@@ -1,0 +1,26 @@
+"""Build script of the kw_tools ament_python package."""
+from setuptools import find_packages, setup
+
+PACKAGE = "kw_tools"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Kneed walker maintainers",
+    maintainer_email="maintainers@kneed-walker.invalid",
+    description="Topic introspection, MCAP recording and bringup for the kneed walker stack.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "kw_topic = kw_tools.topic:main",
+            "kw_record = kw_tools.record:main",
+        ],
+    },
+)
