@@ -161,7 +161,7 @@ _GOOD = {k: {"upper": "A", "lower": "B"} for k in LINKS[:4]}
         ({"vertical": "W", "links": _GOOD}, "vertical"),
         ({"plane": {"method": "moon"}, "links": _GOOD}, "plane.method"),
         ({"plane": {"method": "hip_axis"}, "links": _GOOD}, "plane.left"),
-        ({"gaps": {"policy": "fill", "max_frames": 0}, "links": _GOOD}, "max_frames"),
+        ({"plane": {"method": "fixed"}, "gaps": {"policy": "fill", "max_frames": 0}, "links": _GOOD}, "max_frames"),
         ({"links": {**_GOOD, "knee": {}}}, "unknown link"),
         ({"links": {**_GOOD, "hip_bar": {"segment": "S", "axis": [0, 0]}}}, "axis: expected three"),
     ],
