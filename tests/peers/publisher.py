@@ -1,0 +1,67 @@
+"""A separate process that publishes sample messages, for the kw_topic and kw_record tests.
+
+    publisher.py TYPE TOPIC --rate HZ [--count N] [--wait-subscribers K] [--seed S]
+
+Message i is samples.sample_message(TYPE, seed + i). With --count it stops after N messages
+(waiting first for K subscribers so that none is missed) and prints "published N in T s".
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from samples import sample_message  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("type")
+    parser.add_argument("topic")
+    parser.add_argument("--rate", type=float, required=True)
+    parser.add_argument("--count", type=int, default=None)
+    parser.add_argument("--wait-subscribers", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    package, kind, name = args.type.split("/")
+    msg_class = getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+    rclpy.init()
+    node = rclpy.create_node("sample_publisher")
+    publisher = node.create_publisher(msg_class, args.topic, QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    sent = 0
+    first = None
+    try:
+        while publisher.get_subscription_count() < args.wait_subscribers:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        period = 1.0 / args.rate
+        start = time.monotonic()
+        while args.count is None or sent < args.count:
+            # Absolute schedule, so the rate does not drift with the loop's own cost.
+            delay = start + sent * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            publisher.publish(sample_message(msg_class, args.seed + sent))
+            first = first or time.monotonic()
+            sent += 1
+        # Give reliable delivery time to finish before the writer goes away.
+        time.sleep(1.0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        elapsed = time.monotonic() - (first or time.monotonic())
+        print(f"published {sent} in {elapsed:.6f} s", flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
