@@ -1,0 +1,223 @@
+"""Parameter estimation from swing phases (thesis section 4.3.1, Eqs. 4.1-4.6).
+
+The unlocked (three-link) dynamics are linear in the nine-parameter vector ``a`` of the model
+library's regressor: ``W(q, dq, ddq) a = 0`` (unactuated). The scale is not observable, so a
+pair (ms, b1) is fixed (thesis: 0.1 kg, 0.25 m): then ``a8 = ms b1^2`` and ``a9 = ms b1 g`` are
+known, they move to the right-hand side, and the remaining seven follow by linear least
+squares (Eq. 4.4): ``W7 a7 = y`` with ``y = -(W8 a8 + W9 a9)``.
+
+That estimate may come out with impossible signs (the thesis's did on real data), so
+:func:`estimate_bounded` fits the physical parameters themselves (a1, a2, b2, mH, mt, with ms
+and b1 fixed and g known), with bounds that keep masses and lengths positive, by nonlinear
+least squares on the same residual.
+
+W and a(params) come from the model library's symbolic derivation, the single source of the
+equations (:mod:`kw_sim_node.walker.derivation`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from kw_sim_node.walker.params import WalkerParams
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(f"a{i}" for i in range(1, 10))
+"""Names of the regressor's parameters, thesis order a1..a9."""
+
+ESTIMATED_NAMES: tuple[str, ...] = PARAMETER_NAMES[:7]
+"""The seven estimated with (ms, b1) fixed (Eq. 4.4)."""
+
+PHYSICAL_NAMES: tuple[str, ...] = ("a1", "a2", "b2", "mH", "mt")
+"""Physical parameters fitted by :func:`estimate_bounded` (lengths m, masses kg)."""
+
+THESIS_FIXED_MS = 0.1
+"""kg, the thesis's fixed shank mass."""
+THESIS_FIXED_B1 = 0.25
+"""m, the thesis's fixed b1."""
+
+
+@cache
+def _functions() -> tuple[Callable, Callable]:
+    """Numeric W(q, dq, ddq) (3x9, per sample) and a(params) from the symbolic derivation."""
+    import sympy as sp
+
+    from kw_sim_node.walker.derivation import derive
+
+    d = derive()
+    s = d.sym
+    entries = [sp.lambdify((s.q, s.dq, s.ddq), e, modules="numpy") for e in d.regressor]
+    a_fun = sp.lambdify((s.params,), d.base_parameters, modules="numpy")
+
+    def W(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        n = q.shape[0]
+        qt, dqt, ddqt = tuple(q.T), tuple(dq.T), tuple(ddq.T)
+        out = np.empty((n, 3, 9))
+        for k, f in enumerate(entries):
+            out[:, k // 9, k % 9] = np.broadcast_to(f(qt, dqt, ddqt), (n,))
+        return out
+
+    def a(params: np.ndarray) -> np.ndarray:
+        return np.asarray(a_fun(tuple(params)), dtype=float).reshape(9)
+
+    return W, a
+
+
+def regressor(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """The stacked regressor, shape (3 n, 9), rows ordered sample by sample (q1, q2, q3 rows)."""
+    q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
+    return _functions()[0](q, dq, ddq).reshape(-1, 9)
+
+
+def parameter_vector(params: WalkerParams) -> np.ndarray:
+    """The nine-vector a(params) of the regressor (thesis a1..a9)."""
+    return _functions()[1](params.as_array())
+
+
+@dataclass
+class Estimate:
+    """Result of an estimation.
+
+    ``parameters``: the estimate, named by ``names``; ``a``: the full nine-vector (fixed
+    entries included); ``residual``: the squared error E = |W a - y|^2 (Eq. 4.6);
+    ``condition_number`` and ``singular_values`` (largest first) of the regressor that was
+    solved (W7, or the Jacobian for the bounded fit); ``unidentified``: names of the
+    parameters that load on singular directions whose singular value is below
+    ``rcond * largest``.
+    """
+
+    method: str
+    names: tuple[str, ...]
+    parameters: np.ndarray
+    a: np.ndarray
+    residual: float
+    condition_number: float
+    singular_values: np.ndarray
+    samples: int
+    unidentified: tuple[str, ...] = ()
+    physical: dict[str, float] = field(default_factory=dict)
+    message: str = ""
+
+    def summary(self) -> str:
+        """A few lines for people: the parameters, residual and conditioning."""
+        lines = [f"method {self.method}, {self.samples} samples, residual {self.residual:.6g}, condition number {self.condition_number:.4g}"]
+        lines += [f"  {n:>3} = {v: .6g}" for n, v in zip(self.names, self.parameters)]
+        lines.append("  singular values: " + " ".join(f"{s:.4g}" for s in self.singular_values))
+        if self.unidentified:
+            lines.append("  not identified by these data: " + ", ".join(self.unidentified))
+        if self.message:
+            lines.append("  " + self.message)
+        return "\n".join(lines)
+
+
+def _identifiability(A: np.ndarray, names: Sequence[str], rcond: float) -> tuple[np.ndarray, float, tuple[str, ...]]:
+    """Singular values, condition number and the names that load on tiny singular directions."""
+    _, sv, vt = np.linalg.svd(A, full_matrices=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    weak = sv < rcond * sv[0]
+    bad: list[str] = []
+    if weak.any():
+        load = np.abs(vt[weak]).max(axis=0)
+        bad = [n for n, l in zip(names, load) if l > 0.3]
+    return sv, cond, tuple(bad)
+
+
+def _stack(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, int]:
+    Ws, n = [], 0
+    for q, dq, ddq in samples:
+        q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
+        ok = np.isfinite(q).all(axis=1) & np.isfinite(dq).all(axis=1) & np.isfinite(ddq).all(axis=1)
+        if ok.any():
+            Ws.append(regressor(q[ok], dq[ok], ddq[ok]))
+            n += int(ok.sum())
+    if not Ws:
+        raise ValueError("estimation: no sample with finite q, dq and ddq")
+    return np.vstack(Ws), n
+
+
+def estimate_llse(
+    samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    ms: float = THESIS_FIXED_MS,
+    b1: float = THESIS_FIXED_B1,
+    g: float = 9.81,
+    rcond: float = 1e-8,
+) -> Estimate:
+    """The thesis's linear least squares (Eq. 4.4) over the given swing phases.
+
+    ``samples``: one (q, dq, ddq) triple of (n, 3) arrays (model angles) per swing phase;
+    samples with NaN are left out. (ms, b1) set the scale: a8 = ms b1^2, a9 = ms b1 g.
+    """
+    if ms <= 0 or b1 <= 0:
+        raise ValueError(f"estimate_llse: fixed ms and b1 must be > 0, got ms={ms}, b1={b1}")
+    W, n = _stack(samples)
+    a8, a9 = ms * b1 * b1, ms * b1 * g
+    y = -(W[:, 7] * a8 + W[:, 8] * a9)
+    A = W[:, :7]
+    # Column scaling makes lstsq's rank decision independent of the units of the columns.
+    scale = np.linalg.norm(A, axis=0)
+    scale[scale == 0] = 1.0
+    sol, *_ = np.linalg.lstsq(A / scale, y, rcond=None)
+    a7 = sol / scale
+    r = A @ a7 - y
+    sv, cond, bad = _identifiability(A, ESTIMATED_NAMES, rcond)
+    a = np.concatenate([a7, [a8, a9]])
+    return Estimate("llse", ESTIMATED_NAMES, a7, a, float(r @ r), cond, sv, n, bad)
+
+
+def _a_of_physical(theta: np.ndarray, ms: float, b1: float, g: float) -> np.ndarray:
+    a1, a2, b2, mH, mt = theta
+    return _functions()[1](np.array([a1, b1, a2, b2, mH, mt, ms, g, 0.0]))
+
+
+def estimate_bounded(
+    samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    ms: float = THESIS_FIXED_MS,
+    b1: float = THESIS_FIXED_B1,
+    g: float = 9.81,
+    initial: WalkerParams | None = None,
+    lower: float = 1e-6,
+    upper_length: float = 5.0,
+    upper_mass: float = 100.0,
+    rcond: float = 1e-8,
+) -> Estimate:
+    """Physically consistent estimate: a1, a2, b2 (m) and mH, mt (kg) within positive bounds.
+
+    Minimises the same squared residual |W a(theta) - 0|^2 with ms and b1 fixed, by bounded
+    nonlinear least squares (trust region reflective), from ``initial`` (default: the
+    library's default parameters scaled to the fixed ms, b1) and, if it lies inside the
+    bounds, from the physical parameters the linear estimate implies.
+    """
+    W, n = _stack(samples)
+    base = initial or WalkerParams()
+    lo = np.full(5, lower)
+    hi = np.array([upper_length] * 3 + [upper_mass] * 2)
+    starts = [np.clip(np.array([base.a1, base.a2, base.b2, base.mH, base.mt]), lo * 2, hi / 2)]
+    # A second start scaled like the fixed pair: lengths by b1/b1_0, masses by ms/ms_0.
+    ls_, ms_ = b1 / base.b1, ms / base.ms
+    starts.append(np.clip(np.array([base.a1 * ls_, base.a2 * ls_, base.b2 * ls_, base.mH * ms_, base.mt * ms_]), lo * 2, hi / 2))
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        return W @ _a_of_physical(theta, ms, b1, g)
+
+    best = None
+    for x0 in starts:
+        res = least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+        if best is None or res.cost < best.cost:
+            best = res
+    assert best is not None
+    a = _a_of_physical(best.x, ms, b1, g)
+    r = W @ a
+    sv, cond, bad = _identifiability(best.jac, PHYSICAL_NAMES, rcond)
+    at_bound = [nm for nm, v, l, h in zip(PHYSICAL_NAMES, best.x, lo, hi) if np.isclose(v, l) or np.isclose(v, h)]
+    msg = ("at a bound: " + ", ".join(at_bound)) if at_bound else ""
+    physical = dict(zip(PHYSICAL_NAMES, map(float, best.x)))
+    physical.update(ms=ms, b1=b1, g=g)
+    return Estimate("bounded", PHYSICAL_NAMES, best.x.copy(), a, float(r @ r), cond, sv, n, bad, physical, msg)
+
+
+def relative_error(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """|estimate - truth| / |truth| (Euclidean)."""
+    return float(np.linalg.norm(np.asarray(estimate) - np.asarray(truth)) / np.linalg.norm(truth))
