@@ -130,6 +130,11 @@ class SerialDecoder:
             out.append(msg)
         return out
 
+    def clear(self) -> None:
+        """Drop a partial frame (after a reconnect); the dropped bytes count as skipped."""
+        self.stats.skipped_bytes += len(self._buf)
+        self._buf.clear()
+
     def _reject(self, counter: str, why: str) -> None:
         setattr(self.stats, counter, getattr(self.stats, counter) + 1)
         self.last_error = why

@@ -1,0 +1,1 @@
+"""Board adapters: one interface (:mod:`.base`), a serial and a CAN implementation."""

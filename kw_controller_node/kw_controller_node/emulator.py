@@ -1,0 +1,388 @@
+"""The board's side of both protocols, without ROS: what the robot's controller board would do.
+
+:class:`BoardEmulator` turns switch edges (:meth:`BoardEmulator.switch`, which the ROS emulator
+node calls for each simulator switch event) into board frames, applies the clutch commands it
+receives (reported through the ``on_clutch`` callback, which the node maps onto the simulator's
+clutch topic) and acknowledges them, sends its heartbeat, and falls back to the safe state (both
+clutches engaged) when the host's heartbeat stops. It can inject faults into what it sends and
+delay what it applies (:class:`FaultInjection`, seeded, so a fault test is repeatable).
+
+Links: :class:`SerialPtyLink` creates a pty pair and exposes the slave's path (or a symbolic link
+to it), and can be unplugged and plugged back; :class:`CanLink` uses a named python-can interface.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import os
+import random
+import select
+import threading
+import time
+import tty
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
+
+import can
+
+from kw_controller_node.boards.can_board import make_bus
+from kw_controller_node.protocol import can_frames, serial_frames
+from kw_controller_node.protocol.messages import (
+    U16, U32, BoardStatus, ClutchAck, ClutchCommandMsg, Heartbeat, Message, Sender, SwitchEvent)
+from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
+
+
+@dataclass(frozen=True)
+class FaultInjection:
+    """Faults the emulated board adds (all zero: a perfect board).
+
+    ``latency_s`` + uniform ``[0, jitter_s]`` delays each board-to-host frame; ``loss`` and
+    ``corruption`` are the probabilities that a frame is dropped or corrupted (serial: one random
+    bit flipped; CAN: an error frame sent instead, as a real bus would show a frame that fails its
+    CRC); ``clutch_delay_s`` delays applying each received clutch command. ``seed`` seeds them all.
+    """
+
+    latency_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    corruption: float = 0.0
+    clutch_delay_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("latency_s", "jitter_s", "clutch_delay_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0 s, got {getattr(self, name)!r}")
+        for name in ("loss", "corruption"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)!r}")
+
+
+class EmulatorLink(ABC):
+    """The board's end of a wire."""
+
+    @abstractmethod
+    def recv(self, timeout: float) -> list[Message]:
+        """Messages from the host within ``timeout`` s (possibly none); never raises for a missing peer."""
+
+    @abstractmethod
+    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
+        """Send one message (corrupted if asked); False if it could not be sent."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the wire."""
+
+    bad_frames = 0
+
+
+class SerialPtyLink(EmulatorLink):
+    """A pty pair: the board writes the master, the adapter opens the slave (:attr:`port`).
+
+    With ``link_path`` the slave is reached through a symbolic link at that path, which lets
+    :meth:`unplug` / :meth:`replug` make the port disappear and come back under the same name
+    (a new pty each time, as a USB adapter that is pulled out and plugged in again).
+    """
+
+    def __init__(self, link_path: Optional[str] = None) -> None:
+        self.link_path = link_path
+        self.decoder = serial_frames.SerialDecoder()
+        self._lock = threading.Lock()
+        self._master: Optional[int] = None
+        self._slave: Optional[int] = None
+        self.slave_path = ""
+        self.replug()
+
+    @property
+    def port(self) -> str:
+        """The path the adapter opens."""
+        return self.link_path or self.slave_path
+
+    @property
+    def plugged(self) -> bool:
+        """True while the pty exists."""
+        return self._master is not None
+
+    def replug(self) -> None:
+        """Create a fresh pty pair (and point the link at it)."""
+        with self._lock:
+            if self._master is not None:
+                return
+            master, slave = os.openpty()
+            tty.setraw(slave)  # no echo, no line editing: the bytes are binary frames
+            os.set_blocking(master, False)
+            self._master, self._slave = master, slave  # the slave stays open so the master never sees EIO
+            self.slave_path = os.ttyname(slave)
+            if self.link_path:
+                tmp = f"{self.link_path}.new"
+                if os.path.lexists(tmp):
+                    os.unlink(tmp)
+                os.symlink(self.slave_path, tmp)
+                os.replace(tmp, self.link_path)
+            self.decoder.clear()
+
+    def unplug(self) -> None:
+        """Close the pty pair and remove the link: the port is gone."""
+        with self._lock:
+            if self.link_path and os.path.lexists(self.link_path):
+                os.unlink(self.link_path)
+            for fd in (self._master, self._slave):
+                if fd is not None:
+                    os.close(fd)
+            self._master = self._slave = None
+
+    def recv(self, timeout: float) -> list[Message]:
+        master = self._master
+        if master is None:
+            time.sleep(timeout)
+            return []
+        try:
+            ready, _, _ = select.select([master], [], [], timeout)
+            data = os.read(master, 4096) if ready else b""
+        except (OSError, ValueError):  # unplugged under our feet, or EIO
+            time.sleep(timeout)
+            return []
+        msgs = self.decoder.feed(data) if data else []
+        self.bad_frames = self.decoder.stats.bad_frames
+        return msgs
+
+    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
+        frame = bytearray(serial_frames.encode(msg))
+        if corrupt:
+            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+        with self._lock:
+            if self._master is None:
+                return False
+            try:
+                return os.write(self._master, frame) == len(frame)
+            except OSError:  # buffer full (no reader) or gone
+                return False
+
+    def close(self) -> None:
+        self.unplug()
+
+
+class CanLink(EmulatorLink):
+    """The board on a python-can interface (by name), with the ids of :mod:`.protocol.can_frames`."""
+
+    def __init__(self, interface: str, channel: Any, *, base_id: int = can_frames.DEFAULT_BASE_ID,
+                 bus_kwargs: Optional[dict] = None) -> None:
+        self.base_id = base_id
+        self.decoder = can_frames.CanDecoder(base_id)
+        self.bus = make_bus(interface, channel, **(bus_kwargs or {}))
+        self._lock = threading.Lock()
+
+    def recv(self, timeout: float) -> list[Message]:
+        try:
+            frame = self.bus.recv(timeout)
+        except (can.CanError, OSError, ValueError):
+            time.sleep(timeout)
+            return []
+        if frame is None:
+            return []
+        msg = self.decoder.decode(frame.arbitration_id, bytes(frame.data), is_extended_id=frame.is_extended_id,
+                                  is_error_frame=frame.is_error_frame, is_remote_frame=frame.is_remote_frame)
+        self.bad_frames = self.decoder.stats.bad_frames
+        return [] if msg is None else [msg]
+
+    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
+        if corrupt:
+            frame = can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, data=b"")
+        else:
+            arb, data = can_frames.encode(msg, self.base_id)
+            frame = can.Message(arbitration_id=arb, data=data, is_extended_id=False)
+        with self._lock:
+            try:
+                self.bus.send(frame, timeout=0.2)
+            except (can.CanError, OSError, ValueError):
+                return False
+        return True
+
+    def send_raw(self, frame: can.Message) -> None:
+        """Put any frame on the bus (for tests of foreign, malformed and error frames)."""
+        with self._lock:
+            self.bus.send(frame)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+@dataclass
+class EmulatorStats:
+    """What the emulated board did."""
+
+    switch_events: int = 0
+    frames_sent: int = 0
+    frames_dropped: int = 0  # by fault injection
+    frames_corrupted: int = 0
+    send_failures: int = 0  # no reader, or the wire is gone
+    commands: int = 0
+    heartbeats_rx: int = 0
+    host_losses: int = 0
+    bad_frames_rx: int = 0
+
+
+ClutchCallback = Callable[[ClutchCommand, int], None]
+"""Called with the clutch state now applied and the board time in microseconds."""
+
+
+class BoardEmulator:
+    """The emulated board (see the module docstring).
+
+    Args:
+        link: the wire.
+        on_clutch: called (on an emulator thread) each time the clutches change.
+        faults: injected faults.
+        heartbeat_period: seconds between board heartbeats.
+        host_timeout: seconds without a host frame before the board holds the safe state.
+    """
+
+    def __init__(self, link: EmulatorLink, *, on_clutch: Optional[ClutchCallback] = None,
+                 faults: FaultInjection = FaultInjection(), heartbeat_period: float = 0.02,
+                 host_timeout: float = 0.5) -> None:
+        if not heartbeat_period > 0 or not host_timeout > 0:
+            raise ValueError(f"heartbeat_period and host_timeout must be > 0 s, got {heartbeat_period!r}, "
+                             f"{host_timeout!r}")
+        self.link = link
+        self.on_clutch = on_clutch
+        self.faults = faults
+        self.heartbeat_period = heartbeat_period
+        self.host_timeout = host_timeout
+        self.stats = EmulatorStats()
+        self.clutches = SAFE_CLUTCHES
+        self.safe_state = True  # until the host is heard, the board holds both clutches
+        self._rng = random.Random(faults.seed)
+        self._t0 = time.monotonic_ns()
+        self._switch_seq = 0
+        self._hb_seq = 0
+        self._host_seen: Optional[float] = None
+        self._heap: list[tuple[float, int, Callable[[], None]]] = []
+        self._tie = itertools.count()
+        self._cv = threading.Condition()
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def now_us(self) -> int:
+        """The board clock: microseconds since the emulator was made, 32 bits (wraps)."""
+        return ((time.monotonic_ns() - self._t0) // 1000) & U32
+
+    def start(self) -> None:
+        """Start the reader and the scheduler threads."""
+        self._stop.clear()
+        self._threads = [threading.Thread(target=self._reader, name="emulator-rx", daemon=True),
+                         threading.Thread(target=self._scheduler, name="emulator-timer", daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def stop(self) -> None:
+        """Stop the threads and close the link."""
+        self._stop.set()
+        with self._cv:
+            self._cv.notify_all()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads = []
+        self.link.close()
+
+    def __enter__(self) -> "BoardEmulator":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def switch(self, switch: Switch, closed: bool, t_us: Optional[int] = None) -> SwitchEvent:
+        """A switch edge on the board: send it to the host (through the fault injection)."""
+        with self._send_lock:
+            seq = self._switch_seq
+            self._switch_seq = (seq + 1) & U16
+        event = SwitchEvent(Switch(switch), bool(closed), self.now_us() if t_us is None else t_us & U32, seq)
+        self.stats.switch_events += 1
+        self._to_host(event)
+        return event
+
+    # -- internals -----------------------------------------------------------------------
+    def _schedule(self, delay: float, action: Callable[[], None]) -> None:
+        with self._cv:
+            heapq.heappush(self._heap, (time.monotonic() + delay, next(self._tie), action))
+            self._cv.notify()
+
+    def _to_host(self, msg: Message) -> None:
+        f = self.faults
+        with self._send_lock:
+            drop = f.loss > 0 and self._rng.random() < f.loss
+            corrupt = f.corruption > 0 and self._rng.random() < f.corruption
+            delay = f.latency_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s > 0 else 0.0)
+        if drop:
+            self.stats.frames_dropped += 1
+            return
+        if corrupt:
+            self.stats.frames_corrupted += 1
+        if delay > 0:
+            self._schedule(delay, lambda: self._send(msg, corrupt))
+        else:
+            self._send(msg, corrupt)
+
+    def _send(self, msg: Message, corrupt: bool) -> None:
+        with self._send_lock:
+            ok = self.link.send(msg, corrupt, self._rng)
+        if ok:
+            self.stats.frames_sent += 1
+        else:
+            self.stats.send_failures += 1
+
+    def _apply(self, msg: ClutchCommandMsg) -> None:
+        changed = msg.command != self.clutches
+        self.clutches = msg.command
+        t_us = self.now_us()
+        self._to_host(ClutchAck(msg.seq, msg.command, t_us))
+        if changed and self.on_clutch is not None:
+            self.on_clutch(msg.command, t_us)
+
+    def _set_safe(self) -> None:
+        self.safe_state = True
+        if self.clutches != SAFE_CLUTCHES:
+            self.clutches = SAFE_CLUTCHES
+            if self.on_clutch is not None:
+                self.on_clutch(SAFE_CLUTCHES, self.now_us())
+
+    def _reader(self) -> None:
+        while not self._stop.is_set():
+            for msg in self.link.recv(0.01):
+                self._host_seen = time.monotonic()
+                if self.safe_state:
+                    self.safe_state = False
+                if isinstance(msg, ClutchCommandMsg):
+                    self.stats.commands += 1
+                    if self.faults.clutch_delay_s > 0:
+                        self._schedule(self.faults.clutch_delay_s, lambda m=msg: self._apply(m))
+                    else:
+                        self._apply(msg)
+                elif isinstance(msg, Heartbeat) and msg.sender is Sender.HOST:
+                    self.stats.heartbeats_rx += 1
+            self.stats.bad_frames_rx = self.link.bad_frames
+
+    def _scheduler(self) -> None:
+        next_hb = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + self.heartbeat_period
+                seen = self._host_seen
+                if seen is not None and not self.safe_state and now - seen > self.host_timeout:
+                    self.stats.host_losses += 1
+                    self._set_safe()
+                status = BoardStatus.SAFE_STATE if self.safe_state else 0
+                self._to_host(Heartbeat(Sender.BOARD, self.now_us(), self._hb_seq, int(status)))
+                self._hb_seq = (self._hb_seq + 1) & U16
+            due: list[Callable[[], None]] = []
+            with self._cv:
+                while self._heap and self._heap[0][0] <= time.monotonic():
+                    due.append(heapq.heappop(self._heap)[2])
+                if not due:
+                    wake = next_hb if not self._heap else min(next_hb, self._heap[0][0])
+                    self._cv.wait(max(0.0, wake - time.monotonic()))
+            for action in due:
+                action()
