@@ -18,12 +18,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from kw_sim_node.walker.params import WalkerParams
+
+if TYPE_CHECKING:
+    from kw_mocap_node.kinematics import PlanarKinematics
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(f"a{i}" for i in range(1, 10))
 """Names of the regressor's parameters, thesis order a1..a9."""
@@ -221,3 +224,88 @@ def estimate_bounded(
 def relative_error(estimate: np.ndarray, truth: np.ndarray) -> float:
     """|estimate - truth| / |truth| (Euclidean)."""
     return float(np.linalg.norm(np.asarray(estimate) - np.asarray(truth)) / np.linalg.norm(truth))
+
+
+def swing_samples(kin: "PlanarKinematics", margin: float = 0.02, phases: Sequence[int] | None = None,
+                  min_frames: int = 5) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(q, dq, ddq) of the chosen swing phases of a trial, ``margin`` seconds trimmed at both ends.
+
+    The trim keeps out the frames next to the collisions, where the finite differences and the
+    filter mix the two sides of a velocity jump. ``phases``: indices into
+    ``kin.swing_phases(min_frames)``; default all.
+    """
+    swings = kin.swing_phases(min_frames)
+    chosen = swings if phases is None else [swings[i] for i in phases]
+    m = int(round(margin * kin.rate))
+    out = []
+    for ph in chosen:
+        a, b = ph.start + m, ph.stop - m
+        if b - a >= 1:
+            out.append((kin.model_q[a:b], kin.model_dq[a:b], kin.model_ddq[a:b]))
+    return out
+
+
+@dataclass
+class SwingComparison:
+    """A recorded swing phase against a simulation started from its first frame (Fig. 4-12).
+
+    ``time`` from the phase start; ``measured`` and ``simulated``: (n, 3) model angles (NaN
+    where the simulation had already reached its knee strike); ``rms``: per link (q1, q2, q3),
+    rad, over the frames both have; ``simulated_duration``: time to the simulated knee strike.
+    """
+
+    time: np.ndarray
+    measured: np.ndarray
+    simulated: np.ndarray
+    rms: np.ndarray
+    measured_duration: float
+    simulated_duration: float
+
+    def plot(self, path: str) -> None:
+        """Write a PNG: measured (solid) and simulated (dashed) q1, q2, q3 over the phase."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for k, (name, color) in enumerate(zip(("q1 stance", "q2 swing thigh", "q3 swing shank"), ("tab:blue", "tab:green", "tab:red"))):
+            ax.plot(self.time, self.measured[:, k], color=color, label=f"{name} (data)")
+            ax.plot(self.time, self.simulated[:, k], color=color, ls="--", label=f"{name} (model), RMS {self.rms[k]:.3g} rad")
+        ax.set_xlabel("time from swing start (s)")
+        ax.set_ylabel("angle from vertical (rad)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+
+
+def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerParams | None = None,
+                  min_frames: int = 5) -> SwingComparison:
+    """Simulate a swing phase from its first frame's (q, dq) and compare it with the data."""
+    from kw_mocap_node.synthetic import simulate_walk
+
+    swings = kin.swing_phases(min_frames)
+    if not 0 <= phase_index < len(swings):
+        raise IndexError(f"compare_swing: phase {phase_index} asked for, the data have {len(swings)} swing phases")
+    ph = swings[phase_index]
+    q0, dq0 = kin.model_q[ph.start], kin.model_dq[ph.start]
+    if not (np.isfinite(q0).all() and np.isfinite(dq0).all()):
+        raise ValueError(f"compare_swing: the first frame of swing phase {phase_index} has a gap")
+    t = kin.time[ph.start:ph.stop] - kin.time[ph.start]
+    duration = float(t[-1])
+    sim = simulate_walk(params, y0=np.concatenate([q0, dq0]), duration=1.5 * duration + 2.0 / kin.rate,
+                        rate=kin.rate, stop_at_knee_strike=True)
+    simulated = np.full((t.size, 3), np.nan)
+    m = min(t.size, sim.q.shape[0])
+    simulated[:m] = sim.q[:m]
+    if sim.events and sim.events[0][1] == "knee_strike":
+        sim_dur = sim.events[0][0]
+        simulated[t > sim_dur + 1e-12] = np.nan
+    else:
+        sim_dur = float("nan")
+    measured = kin.model_q[ph.start:ph.stop]
+    both = np.isfinite(simulated).all(axis=1) & np.isfinite(measured).all(axis=1)
+    rms = np.sqrt(np.mean((simulated[both] - measured[both]) ** 2, axis=0)) if both.any() else np.full(3, np.nan)
+    return SwingComparison(t, measured, simulated, rms, ph.t_stop - ph.t_start, sim_dur)

@@ -84,8 +84,8 @@ def differentiate(
 
     Each column is split at ``breaks`` (frame indices where a new continuous stretch starts)
     and at NaN; each stretch of at least ``min_frames`` frames is differentiated on its own
-    (shorter ones give NaN). At a stretch's first and last frame the one-sided values of the
-    neighbouring frame are used (first-order accurate there).
+    (shorter ones give NaN). At a stretch's first and last frame the derivatives are
+    extrapolated linearly from the inside (second-order one-sided differences when unfiltered).
     """
     q = np.asarray(q, dtype=float)
     flat = q.reshape(q.shape[0], -1)
@@ -104,10 +104,14 @@ def differentiate(
                 acc = lowpass(np.diff(v_mid) / dt, rate, cutoff, order)
                 v = np.empty(e - s)
                 v[1:-1] = 0.5 * (v_mid[:-1] + v_mid[1:])
-                v[0], v[-1] = v_mid[0], v_mid[-1]
+                # Ends: linear extrapolation of the half-step velocities and of the
+                # accelerations (second-order one-sided differences without the filter).
+                v[0] = 1.5 * v_mid[0] - 0.5 * v_mid[1]
+                v[-1] = 1.5 * v_mid[-1] - 0.5 * v_mid[-2]
                 w = np.empty(e - s)
                 w[1:-1] = acc
-                w[0], w[-1] = acc[0], acc[-1]
+                w[0] = 2.0 * acc[0] - acc[1] if acc.size > 1 else acc[0]
+                w[-1] = 2.0 * acc[-1] - acc[-2] if acc.size > 1 else acc[-1]
                 dq[a + s:a + e, c] = v
                 ddq[a + s:a + e, c] = w
     return dq.reshape(q.shape), ddq.reshape(q.shape)
