@@ -337,9 +337,9 @@ class BoardEmulator:
         changed = msg.command != self.clutches
         self.clutches = msg.command
         t_us = self.now_us()
-        self._to_host(ClutchAck(msg.seq, msg.command, t_us))
-        if changed and self.on_clutch is not None:
+        if changed and self.on_clutch is not None:  # outputs first, then the acknowledgement
             self.on_clutch(msg.command, t_us)
+        self._to_host(ClutchAck(msg.seq, msg.command, t_us))
 
     def _set_safe(self) -> None:
         self.safe_state = True

@@ -242,6 +242,9 @@ class BoardAdapter(ABC):
             seq = self._cmd_seq
             self._cmd_seq = (seq + 1) & U16
             msg = ClutchCommandMsg(command, seq, None if cause is None else cause.event.seq)
+            self._sent_ns[seq] = time.monotonic_ns()  # before writing: the ack may beat us back
+            while len(self._sent_ns) > 256:
+                self._sent_ns.popitem(last=False)
             try:
                 self._write(msg)
             except OSError as exc:
@@ -251,9 +254,6 @@ class BoardAdapter(ABC):
             now = time.monotonic_ns()
             self.stats.frames_tx += 1
             self.stats.commands_sent += 1
-            self._sent_ns[seq] = now
-            while len(self._sent_ns) > 256:
-                self._sent_ns.popitem(last=False)
         if cause is not None:
             self.stats.latencies_s.append((now - cause.board_host_ns) * 1e-9)
         return seq

@@ -1,0 +1,82 @@
+"""Fixtures: a real emulated board and a real adapter, over a pty pair or a python-can bus."""
+from __future__ import annotations
+
+import itertools
+import os
+import queue
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator, Optional
+
+import pytest
+
+from kw_controller_node.boards.base import BoardAdapter, BoardEvent, LinkChanged
+from kw_controller_node.boards.can_board import CanBoard
+from kw_controller_node.boards.serial_board import SerialBoard
+from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink
+from kw_controller_node.signals import ClutchCommand
+
+_channels = itertools.count()
+TIMEOUT = 5.0  # generous: the machine stalls at times
+
+
+@dataclass
+class Rig:
+    """An emulator and an adapter talking to each other; events from the adapter land in ``events``."""
+
+    emulator: BoardEmulator
+    adapter: BoardAdapter
+    events: "queue.Queue[BoardEvent]"
+    clutches: list = field(default_factory=list)
+
+    def next_event(self, kind: type, timeout: float = TIMEOUT) -> BoardEvent:
+        """The next adapter event of type ``kind`` (others are skipped)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            ev = self.events.get(timeout=max(0.0, deadline - time.monotonic()))
+            if isinstance(ev, kind):
+                return ev
+
+    def next_link(self, up: bool, timeout: float = TIMEOUT) -> LinkChanged:
+        """The next link change to ``up`` (earlier changes are skipped)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            ev = self.next_event(LinkChanged, max(0.0, deadline - time.monotonic()))
+            if ev.up == up:
+                return ev
+
+    def wait(self, cond: Callable[[], bool], timeout: float = TIMEOUT) -> bool:
+        """Poll ``cond`` until true or timeout."""
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.002)
+        return True
+
+
+def make_rig(kind: str, tmp_path, faults: FaultInjection = FaultInjection(), **adapter_kw) -> Rig:
+    """Build (not start) a rig of ``kind`` 'serial' or 'can'."""
+    events: "queue.Queue[BoardEvent]" = queue.Queue()
+    clutches: list = []
+    if kind == "serial":
+        link = SerialPtyLink(os.path.join(str(tmp_path), "ttyKW0"))
+        adapter: BoardAdapter = SerialBoard(link.port, events.put, baudrate=1_000_000, **adapter_kw)
+    else:
+        channel = f"kw-test-{os.getpid()}-{next(_channels)}"
+        link = CanLink("virtual", channel)
+        adapter = CanBoard("virtual", channel, events.put, **adapter_kw)
+    emulator = BoardEmulator(link, faults=faults, on_clutch=lambda c, t: clutches.append(c))
+    return Rig(emulator, adapter, events, clutches)
+
+
+@pytest.fixture(params=["serial", "can"])
+def rig(request, tmp_path) -> Iterator[Rig]:
+    """A started rig, over each wire in turn, with the link up."""
+    r = make_rig(request.param, tmp_path, heartbeat_timeout=1.0, reconnect_interval=0.05)
+    r.emulator.start()
+    r.adapter.open()
+    assert r.adapter.wait_link(TIMEOUT), f"{request.param}: link did not come up: {r.adapter.stats.last_error}"
+    yield r
+    r.adapter.close()
+    r.emulator.stop()
