@@ -222,7 +222,8 @@ def detect_phases(
     sw_flex = flex[stance.other()]
     s = hs_signal(stance)
     bend_at = np.flatnonzero(sw_flex > bend_tol)
-    cross_at = np.flatnonzero((s[1:] <= 0) & (s[:-1] > 0)) + 1
+    ahead = _pair(q, stance.other())[0] > _pair(q, stance)[0]
+    cross_at = np.flatnonzero((s[1:] <= 0) & (s[:-1] > 0) & ahead[1:]) + 1
     phase = LOCKED if (cross_at.size and (not bend_at.size or cross_at[0] < bend_at[0])) else UNLOCKED
     armed = phase == UNLOCKED and bool(sw_flex[0] > bend_tol)
     phases: list[Phase] = []

@@ -1,0 +1,108 @@
+"""Derivatives, resampling and phase detection against analytic signals and a simulated walk."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kw_sim_node.joints import LegPair
+from kw_mocap_node.kinematics import (
+    HEEL_STRIKE,
+    KNEE_LOCK,
+    differentiate,
+    kinematics_from_file,
+    lowpass,
+    resample,
+)
+from kw_mocap_node.synthetic import simulate_walk, write_synthetic_csv
+
+
+def test_central_differences_match_analytic_derivatives() -> None:
+    rate, w = 200.0, 2 * np.pi * 1.5
+    t = np.arange(0, 2, 1 / rate)
+    q = np.sin(w * t)
+    dq, ddq = differentiate(q, rate, cutoff=None)
+    h = 1 / rate
+    # Central-difference truncation: dq error <= w^3 h^2 / 6, ddq error <= w^4 h^2 / 12 (interior).
+    assert np.abs(dq[1:-1] - w * np.cos(w * t[1:-1])).max() <= w**3 * h**2 / 6 * 1.01
+    assert np.abs(ddq[1:-1] + w**2 * np.sin(w * t[1:-1])).max() <= w**4 * h**2 / 12 * 1.01
+    # Ends: second-order one-sided, still O(h^2).
+    assert abs(dq[0] - w) < 5 * w**3 * h**2
+
+
+def test_filter_is_zero_phase_and_removes_noise() -> None:
+    rate = 120.0
+    t = np.arange(0, 5, 1 / rate)
+    clean = np.sin(2 * np.pi * 1.0 * t)
+    noisy = clean + np.random.default_rng(0).normal(0, 0.01, t.size)
+    y = lowpass(noisy, rate, 10.0)
+    mid = slice(60, -60)
+    # No lag: the residual is not the derivative-shaped error a delay would leave.
+    assert np.abs(y[mid] - clean[mid]).max() < 0.02
+    assert np.std(y[mid] - clean[mid]) < 0.5 * np.std(noisy[mid] - clean[mid])
+    lag = np.argmax(np.correlate(y[mid], clean[mid], "full")) - (clean[mid].size - 1)
+    assert lag == 0
+    with pytest.raises(ValueError, match="cutoff 70"):
+        lowpass(noisy, rate, 70.0)
+
+
+def test_breaks_and_gaps_split_the_derivatives() -> None:
+    rate = 100.0
+    t = np.arange(0, 1, 1 / rate)
+    q = np.where(t < 0.5, t, 1.0 - t)  # a kink: velocity jumps from +1 to -1 at frame 50
+    dq, _ = differentiate(q, rate, cutoff=None, breaks=[50])
+    np.testing.assert_allclose(dq[:50], 1.0, atol=1e-9)
+    np.testing.assert_allclose(dq[50:], -1.0, atol=1e-9)
+    q2 = q.copy()
+    q2[20:22] = np.nan
+    dq2, _ = differentiate(q2, rate, cutoff=None, breaks=[50])
+    assert np.isnan(dq2[20:22]).all() and np.isfinite(dq2[22:50]).all()
+
+
+def test_resample_linear_and_nan_outside() -> None:
+    t = np.array([0.0, 1.0, 2.0])
+    v = np.array([[0.0, 10.0], [1.0, 20.0], [np.nan, 30.0]])
+    out = resample(t, v, np.array([-0.5, 0.25, 1.0, 1.5, 2.5]))
+    np.testing.assert_allclose(out[1], [0.25, 12.5])
+    np.testing.assert_allclose(out[2], [1.0, 20.0])
+    assert np.isnan(out[3, 0]) and out[3, 1] == 25.0
+    assert np.isnan(out[0]).all() and np.isnan(out[4]).all()
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    path = tmp_path_factory.mktemp("kin") / "walk.csv"
+    walk = write_synthetic_csv(path, rate=200.0, duration=2.0)
+    return path, walk
+
+
+def test_events_and_model_angles_match_the_simulation(trial: tuple[Path, object]) -> None:
+    path, walk = trial
+    kin = kinematics_from_file(str(path), cutoff=None)
+    assert kin.plane_rotation == pytest.approx(0.2822, abs=1e-8)
+    sim_events = [(t, k) for t, k in walk.events]
+    assert [e.kind for e in kin.events] == [KNEE_LOCK if k == "knee_strike" else HEEL_STRIKE for _, k in sim_events]
+    for ev, (ts, _) in zip(kin.events, sim_events):
+        # The knee lock is seen when the flexion falls below lock_tol, slightly before the
+        # collision; the heel strike is interpolated at the crossing.
+        assert abs(ev.time - ts) < 2.5 / kin.rate
+        assert kin.time[ev.index - 1] < ts + 1e-9 or ev.kind == KNEE_LOCK
+    assert kin.phases[0].stance is LegPair.INNER
+    assert kin.phases[2].stance is LegPair.OUTER
+    # Model angles of the swing phases equal the simulated ones (CSV resolution 1e-9 m).
+    for ph in kin.swing_phases():
+        sl = slice(ph.start, ph.stop)
+        np.testing.assert_allclose(kin.model_q[sl], walk.q[sl], atol=1e-7)
+        assert (kin.stance[sl] == walk.stance[sl]).all()
+        # Unfiltered central differences inside the phase: O(h^2) of the true rates.
+        inner = slice(ph.start + 2, ph.stop - 2)
+        np.testing.assert_allclose(kin.model_dq[inner], walk.dq[inner], atol=5e-3)
+        np.testing.assert_allclose(kin.model_ddq[inner], walk.ddq[inner], atol=0.2)
+
+
+def test_simulated_walk_step_times_match_the_documented_figures() -> None:
+    walk = simulate_walk(duration=0.6, rate=100.0)
+    (tk, k1), (th, k2) = walk.events[:2]
+    assert (k1, k2) == ("knee_strike", "heel_strike")
+    assert tk == pytest.approx(0.349, abs=2e-3) and th == pytest.approx(0.564, abs=3e-3)
