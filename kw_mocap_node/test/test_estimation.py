@@ -1,0 +1,112 @@
+"""Estimation round trips: simulate, (write a Vicon CSV, read, project, differentiate), estimate."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kw_sim_node.walker.params import WalkerParams
+from kw_mocap_node import estimate_cli
+from kw_mocap_node.estimation import (
+    compare_swing,
+    estimate_bounded,
+    estimate_llse,
+    parameter_vector,
+    relative_error,
+    swing_samples,
+)
+from kw_mocap_node.kinematics import kinematics_from_file
+from kw_mocap_node.synthetic import simulate_walk, write_synthetic_csv
+
+P = WalkerParams()
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return simulate_walk(P, duration=2.0, rate=200.0)
+
+
+def _exact_samples(w) -> list:
+    u = w.unlocked
+    return [(w.q[u], w.dq[u], w.ddq[u])]
+
+
+def test_exact_derivatives_recover_the_parameter_vector(walk) -> None:
+    est = estimate_llse(_exact_samples(walk), ms=P.ms, b1=P.b1, g=P.g)
+    assert relative_error(est.a, parameter_vector(P)) < 1e-9
+    assert est.residual < 1e-20
+    assert est.unidentified == ()
+    assert est.singular_values.shape == (7,) and np.all(np.diff(est.singular_values) <= 0)
+    assert est.condition_number == pytest.approx(est.singular_values[0] / est.singular_values[-1])
+
+
+def test_fixed_pair_sets_only_the_scale(walk) -> None:
+    """Doubling ms scales every estimated entry by two (the thesis's scale argument)."""
+    a = estimate_llse(_exact_samples(walk), ms=P.ms, b1=P.b1, g=P.g).a
+    a2 = estimate_llse(_exact_samples(walk), ms=2 * P.ms, b1=P.b1, g=P.g).a
+    np.testing.assert_allclose(a2, 2 * a, rtol=1e-9)
+
+
+def test_bounded_estimate_recovers_physical_parameters_from_far_away(walk) -> None:
+    start = WalkerParams(a1=0.2, b1=P.b1, a2=0.3, b2=0.2, mH=2.0, mt=0.1, ms=P.ms)
+    est = estimate_bounded(_exact_samples(walk), ms=P.ms, b1=P.b1, g=P.g, initial=start)
+    np.testing.assert_allclose(est.parameters, [P.a1, P.a2, P.b2, P.mH, P.mt], rtol=1e-6)
+    assert est.physical["ms"] == P.ms
+
+
+def test_pipeline_from_noise_free_csv_within_one_percent(tmp_path: Path) -> None:
+    """100 Hz, no filter, 20 ms trimmed at each collision: well within 1 %."""
+    path = tmp_path / "walk.csv"
+    write_synthetic_csv(path, rate=100.0, duration=3.0)
+    kin = kinematics_from_file(str(path), cutoff=None)
+    est = estimate_llse(swing_samples(kin, margin=0.02), ms=P.ms, b1=P.b1, g=P.g)
+    err = relative_error(est.a, parameter_vector(P))
+    assert err < 0.01
+    # The thesis's 10 Hz filter at 100 Hz smears the short swing phases: far worse.
+    kin10 = kinematics_from_file(str(path), cutoff=10.0)
+    err10 = relative_error(estimate_llse(swing_samples(kin10, margin=0.02), ms=P.ms, b1=P.b1, g=P.g).a, parameter_vector(P))
+    assert err10 > 10 * err
+
+
+def test_error_grows_with_noise_and_bounded_stays_physical(tmp_path: Path) -> None:
+    errs = []
+    for noise in (0.0, 1e-5, 1e-4):
+        path = tmp_path / f"n{noise}.csv"
+        write_synthetic_csv(path, rate=200.0, duration=3.0, noise=noise, seed=1)
+        kin = kinematics_from_file(str(path), cutoff=40.0)
+        s = swing_samples(kin, margin=0.05)
+        errs.append(relative_error(estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, parameter_vector(P)))
+        b = estimate_bounded(s, ms=P.ms, b1=P.b1, g=P.g)
+        assert (b.parameters > 0).all()
+    assert errs[0] < errs[1] < errs[2]
+
+
+def test_swing_comparison_and_plot(tmp_path: Path) -> None:
+    path = tmp_path / "walk.csv"
+    write_synthetic_csv(path, rate=200.0, duration=1.0)
+    kin = kinematics_from_file(str(path), cutoff=None)
+    cmp = compare_swing(kin, 0, P)
+    assert (cmp.rms < 1e-3).all()
+    assert cmp.simulated_duration == pytest.approx(cmp.measured_duration, abs=2.5 / kin.rate)
+    png = tmp_path / "cmp.png"
+    cmp.plot(str(png))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(IndexError, match="swing phases"):
+        compare_swing(kin, 9)
+
+
+def test_cli_synth_estimate_and_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "s.csv"
+    assert estimate_cli.main(["synth", str(out), "--rate", "100", "--duration", "1.5"]) == 0
+    png = tmp_path / "c.png"
+    rc = estimate_cli.main(["estimate", str(out), "--cutoff", "0", "--ms", str(P.ms), "--b1", str(P.b1),
+                            "--method", "bounded", "--compare", str(png)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "method bounded" in text and png.exists()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("Trajectories\n100\n,,S:A,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n1,0,1,2,oops\n")
+    assert estimate_cli.main(["estimate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "line 6, column 5" in err and "oops" in err
+    assert estimate_cli.main(["estimate", str(out), "--phases", "7"]) == 2
