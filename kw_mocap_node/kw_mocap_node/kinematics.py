@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -46,6 +47,11 @@ UNLOCKED = "unlocked"
 LOCKED = "locked"
 
 
+@lru_cache(maxsize=32)
+def _butter(order: int, wn: float) -> np.ndarray:
+    return butter(order, wn, output="sos")
+
+
 def lowpass(x: np.ndarray, rate: float, cutoff: float | None, order: int = 2) -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0; ``cutoff`` None or 0 returns ``x`` unchanged.
 
@@ -58,7 +64,7 @@ def lowpass(x: np.ndarray, rate: float, cutoff: float | None, order: int = 2) ->
     nyq = 0.5 * rate
     if not 0 < cutoff < nyq:
         raise ValueError(f"lowpass: cutoff {cutoff} Hz must lie in (0, {nyq}) Hz (half the rate {rate} Hz)")
-    sos = butter(order, cutoff / nyq, output="sos")
+    sos = _butter(order, cutoff / nyq)
     n = x.shape[0]
     padlen = min(3 * (2 * len(sos) + 1), n - 1)
     if n < 2:
@@ -215,12 +221,13 @@ def detect_phases(
         initial_stance = LegPair.INNER if first[LegPair.OUTER] <= first[LegPair.INNER] else LegPair.OUTER
     stance = initial_stance
 
-    def hs_signal(st: LegPair) -> np.ndarray:
-        return _pair(q, st)[0] + _pair(q, st.other())[0] + 2.0 * slope
+    # q_stance + q_swing is the same sum for either stance pair.
+    hs = _pair(q, LegPair.INNER)[0] + _pair(q, LegPair.OUTER)[0] + 2.0 * slope
+    thigh = {p: _pair(q, p)[0] for p in LegPair}
 
     # Start locked if the heel strike signal crosses before the swing knee bends.
     sw_flex = flex[stance.other()]
-    s = hs_signal(stance)
+    s = hs
     bend_at = np.flatnonzero(sw_flex > bend_tol)
     ahead = _pair(q, stance.other())[0] > _pair(q, stance)[0]
     cross_at = np.flatnonzero((s[1:] <= 0) & (s[:-1] > 0) & ahead[1:]) + 1
@@ -243,9 +250,9 @@ def detect_phases(
                 phases.append(Phase(UNLOCKED, stance, start, k, float(t[start]), tk))
                 phase, start, armed = LOCKED, k, False
         else:
-            sig = hs_signal(stance)
+            sig = hs
             a, b = sig[k - 1], sig[k]
-            ahead = _pair(q, sw)[0][k] > _pair(q, stance)[0][k]
+            ahead = thigh[sw][k] > thigh[stance][k]
             if math.isfinite(a) and math.isfinite(b) and a > 0 >= b and ahead:
                 tk = _crossing_time(t, sig, k, 0.0)
                 events.append(GaitEvent(HEEL_STRIKE, k, tk, sw))
