@@ -1,4 +1,4 @@
-"""Fixtures: a real emulated board and a real adapter, over a pty pair or a python-can bus."""
+"""Test helpers: a real emulated board and a real adapter, over a pty pair or a python-can bus."""
 from __future__ import annotations
 
 import itertools
@@ -7,8 +7,6 @@ import queue
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Optional
-
-import pytest
 
 from kw_controller_node.boards.base import BoardAdapter, BoardEvent, LinkChanged
 from kw_controller_node.boards.can_board import CanBoard
@@ -68,15 +66,3 @@ def make_rig(kind: str, tmp_path, faults: FaultInjection = FaultInjection(), **a
         adapter = CanBoard("virtual", channel, events.put, **adapter_kw)
     emulator = BoardEmulator(link, faults=faults, on_clutch=lambda c, t: clutches.append(c))
     return Rig(emulator, adapter, events, clutches)
-
-
-@pytest.fixture(params=["serial", "can"])
-def rig(request, tmp_path) -> Iterator[Rig]:
-    """A started rig, over each wire in turn, with the link up."""
-    r = make_rig(request.param, tmp_path, heartbeat_timeout=1.0, reconnect_interval=0.05)
-    r.emulator.start()
-    r.adapter.open()
-    assert r.adapter.wait_link(TIMEOUT), f"{request.param}: link did not come up: {r.adapter.stats.last_error}"
-    yield r
-    r.adapter.close()
-    r.emulator.stop()

@@ -15,7 +15,7 @@ from kw_controller_node.protocol import serial_frames
 from kw_controller_node.protocol.messages import SwitchEvent
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
-from conftest import TIMEOUT, Rig, make_rig
+from board_rig import TIMEOUT, Rig, make_rig
 
 
 def test_switch_events_and_commands_round_trip(rig: Rig) -> None:
