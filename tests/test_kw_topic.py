@@ -14,6 +14,8 @@ from samples import sample_message
 PUBLISHER = str(Path(__file__).resolve().parent / "peers" / "publisher.py")
 
 pytestmark = pytest.mark.ros
+# Discovery of an existing publisher by a new process takes up to ~3 s here now and then.
+SPIN = ("--spin-time", "4")
 
 
 def seed_by_stamp(msg_class, count: int = 5000) -> dict[int, int]:
@@ -34,10 +36,10 @@ def test_list_info_echo_nodes_services(processes, ros_client):
     pub = processes.start("publisher", sys.executable, PUBLISHER, "kw_msgs/msg/GaitEvent", "/walker/events", "--rate", "20", "--seed", "0")
     ros_client.wait_for_topics(["/walker/events"])
 
-    listed = processes.run("kw_topic", "list", "-t")
+    listed = processes.run("kw_topic", "list", "-t", *SPIN)
     assert listed.returncode == 0, listed.stderr
     assert "/walker/events [kw_msgs/msg/GaitEvent]" in listed.stdout.splitlines()
-    plain = processes.run("kw_topic", "list").stdout.splitlines()
+    plain = processes.run("kw_topic", "list", *SPIN).stdout.splitlines()
     assert "/walker/events" in plain and plain == sorted(plain)
 
     info = processes.run("kw_topic", "info", "/walker/events", "-v")
@@ -68,10 +70,10 @@ def test_list_info_echo_nodes_services(processes, ros_client):
     for k, row in enumerate(rows):
         assert row == gait_event_row(sample_message(GaitEvent, seed + k))
 
-    nodes = processes.run("kw_topic", "nodes")
+    nodes = processes.run("kw_topic", "nodes", *SPIN)
     assert "/sample_publisher" in nodes.stdout.splitlines()
     assert not any(line.startswith("/_") for line in nodes.stdout.splitlines()), "hidden tool nodes are listed"
-    services = processes.run("kw_topic", "services", "-t")
+    services = processes.run("kw_topic", "services", "-t", *SPIN)
     assert "/sample_publisher/get_parameters [rcl_interfaces/srv/GetParameters]" in services.stdout.splitlines()
 
     missing = processes.run("kw_topic", "echo", "/no/such/topic", "--once", "--timeout", "1")

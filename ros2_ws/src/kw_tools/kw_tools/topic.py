@@ -36,10 +36,31 @@ from kw_tools.interfaces import InterfaceError, flatten, import_type, to_plain
 DEFAULT_TIMEOUT = 5.0
 
 
+# A listing waits for discovery (ros2cli has its daemon for that): at least --spin-time, then
+# until what it lists has not changed for GRAPH_QUIET_TIME, at most GRAPH_MAX_WAIT in all.
+# Measured here: a new participant sees an existing publisher within 0.1 s most of the time,
+# but after 1-3 s in about one start out of four (Fast DDS on loopback, with or without SHM).
+GRAPH_QUIET_TIME = 1.0
+GRAPH_MAX_WAIT = 8.0
+
+
+def settled(probe: Callable[[], object], min_wait: float) -> object:
+    """The value of ``probe`` once discovery has settled: unchanged for ``GRAPH_QUIET_TIME``."""
+    start = time.monotonic()
+    value, since = probe(), start
+    while True:
+        time.sleep(0.05)
+        now = time.monotonic()
+        current = probe()
+        if current != value:
+            value, since = current, now
+        if now - start >= GRAPH_MAX_WAIT or (now - start >= min_wait and now - since >= GRAPH_QUIET_TIME):
+            return value
+
+
 def cmd_list(node: Node, args: argparse.Namespace) -> int:
     """Print every topic, sorted, optionally with its type."""
-    time.sleep(args.spin_time)  # let discovery fill the graph, as ros2cli's daemon would have
-    for name, types in sorted(topic_types(node).items()):
+    for name, types in sorted(settled(lambda: topic_types(node), args.spin_time).items()):
         print(f"{name} [{', '.join(types)}]" if args.show_types else name)
     return 0
 
@@ -185,9 +206,8 @@ def cmd_hz(node: Node, args: argparse.Namespace) -> int:
 
 def cmd_nodes(node: Node, args: argparse.Namespace) -> int:
     """Print the full name of every node, sorted, hidden ones (leading '_') left out."""
-    time.sleep(args.spin_time)
     names = []
-    for name, namespace in node.get_node_names_and_namespaces():
+    for name, namespace in settled(node.get_node_names_and_namespaces, args.spin_time):
         if name.startswith("_") and not args.all:
             continue
         names.append(namespace.rstrip("/") + "/" + name)
@@ -197,8 +217,7 @@ def cmd_nodes(node: Node, args: argparse.Namespace) -> int:
 
 def cmd_services(node: Node, args: argparse.Namespace) -> int:
     """Print every service, sorted, optionally with its type."""
-    time.sleep(args.spin_time)
-    for name, types in sorted(node.get_service_names_and_types()):
+    for name, types in sorted(settled(node.get_service_names_and_types, args.spin_time)):
         print(f"{name} [{', '.join(types)}]" if args.show_types else name)
     return 0
 
@@ -211,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name: str, handler, help_text: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(handler=handler)
-        p.add_argument("--spin-time", type=float, default=1.0, help="s to wait for discovery before listing (default 1)")
+        p.add_argument("--spin-time", type=float, default=2.0, help="s to wait for discovery before listing (default 2)")
         return p
 
     p = add("list", cmd_list, "list the topics")
