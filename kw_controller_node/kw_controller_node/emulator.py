@@ -251,6 +251,7 @@ class BoardEmulator:
         self.host_timeout = host_timeout
         self.stats = EmulatorStats()
         self.clutches = SAFE_CLUTCHES
+        self.applied_seq: Optional[int] = None  # seq of the last command applied (set before on_clutch)
         self.safe_state = True  # until the host is heard, the board holds both clutches
         self._rng = random.Random(faults.seed)
         self._t0 = time.monotonic_ns()
@@ -292,6 +293,12 @@ class BoardEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    def set_faults(self, faults: FaultInjection) -> None:
+        """Change the injected faults while running; the random stream restarts from ``faults.seed``."""
+        with self._send_lock:
+            self.faults = faults
+            self._rng = random.Random(faults.seed)
 
     def switch(self, switch: Switch, closed: bool, t_us: Optional[int] = None) -> SwitchEvent:
         """A switch edge on the board: send it to the host (through the fault injection)."""
@@ -336,6 +343,7 @@ class BoardEmulator:
     def _apply(self, msg: ClutchCommandMsg) -> None:
         changed = msg.command != self.clutches
         self.clutches = msg.command
+        self.applied_seq = msg.seq
         t_us = self.now_us()
         if changed and self.on_clutch is not None:  # outputs first, then the acknowledgement
             self.on_clutch(msg.command, t_us)

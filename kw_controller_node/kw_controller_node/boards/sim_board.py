@@ -1,0 +1,160 @@
+"""The board ``sim``: kw_sim_node's switch and clutch topics instead of a wire.
+
+This is the one adapter whose wire is ROS itself, so unlike the serial and CAN adapters it lives
+on a node: it subscribes ``/board/switches`` (kw_msgs/SwitchEvent, from the simulator) and
+publishes ``/board/clutch_state`` (kw_msgs/ClutchState, transient local) itself, playing the board
+that applies each command at once. Its callbacks run on the node's executor thread, so the
+listener is called there too.
+
+It offers the public surface of :class:`kw_controller_node.boards.base.BoardAdapter`
+(``open``, ``close``, ``link_up``, ``last_command``, ``stats``, ``send_clutch_command``):
+
+* The link is up while ``/board/switches`` has a publisher (the simulator runs), checked every
+  ``watch_period`` seconds and on every event; it goes down when the last publisher leaves.
+* Switch events carry the simulator's board time. It is not mapped onto the host clock (the
+  simulation may run slower or faster than real time), so the latency recorded is from the
+  event's arrival to the clutch state published.
+* Sequence gaps are counted as lost events, repeated or older numbers dropped, as on a wire; a
+  switch id out of range is a bad frame (counted, logged, dropped).
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from kw_msgs.msg import ClutchState as ClutchStateMsg
+from kw_msgs.msg import SwitchEvent as SwitchEventMsg
+
+from kw_controller_node.boards.base import AdapterStats, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.protocol.messages import U16, U32, SwitchEvent
+from kw_controller_node.signals import ClutchCommand, Switch
+
+SWITCHES_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+"""``/board/switches``: events, reliable and deep (docs/architecture.md)."""
+CLUTCH_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""``/board/clutch_state``: a state a late joiner needs, transient local, keep last 1."""
+
+U32_SEQ = 0xFFFFFFFF
+
+
+def clutch_state_msg(command: ClutchCommand, command_seq: int, board_us: int, stamp) -> ClutchStateMsg:
+    """A ``/board/clutch_state`` message: ``command`` applied by command ``command_seq`` at ``board_us``."""
+    msg = ClutchStateMsg()
+    msg.header.stamp = stamp
+    msg.engaged = [command.inner, command.outer]
+    msg.command_sequence = command_seq
+    msg.board_time_us = board_us
+    return msg
+
+
+class SimBoard:
+    """The board ``sim`` on ``node`` (see the module docstring).
+
+    Args:
+        node: the node whose subscription, publisher and timer it makes on :meth:`open`.
+        listener: called on the executor thread with each ``SwitchReceived`` and ``LinkChanged``.
+        watch_period: seconds between checks of the switch topic's publishers.
+    """
+
+    def __init__(self, node: Node, listener: Listener, *, switch_topic: str = "/board/switches",
+                 clutch_topic: str = "/board/clutch_state", watch_period: float = 0.1) -> None:
+        if not watch_period > 0:
+            raise ValueError(f"watch_period must be > 0 s, got {watch_period!r}")
+        self.node = node
+        self.listener = listener
+        self.switch_topic = switch_topic
+        self.clutch_topic = clutch_topic
+        self.watch_period = watch_period
+        self.stats = AdapterStats()
+        self._link_up = False
+        self._last_command: Optional[ClutchCommand] = None
+        self._cmd_seq = 0
+        self._last_switch_seq: Optional[int] = None
+        self._last_board: Optional[tuple[int, int]] = None  # (board us, host ns) of the last event
+        self._pub = self._sub = self._timer = None
+
+    @property
+    def link_up(self) -> bool:
+        """True while the switch topic has a publisher."""
+        return self._link_up
+
+    @property
+    def last_command(self) -> Optional[ClutchCommand]:
+        """The last command given to :meth:`send_clutch_command`."""
+        return self._last_command
+
+    def open(self) -> None:
+        """Make the subscription, the publisher and the watch timer."""
+        if self._sub is not None:
+            raise RuntimeError("SimBoard is already open")
+        self._pub = self.node.create_publisher(ClutchStateMsg, self.clutch_topic, CLUTCH_STATE_QOS)
+        self._sub = self.node.create_subscription(SwitchEventMsg, self.switch_topic, self._on_switch, SWITCHES_QOS)
+        self._timer = self.node.create_timer(self.watch_period, self._watch)
+        self.stats.connects += 1
+
+    def close(self) -> None:
+        """Destroy what :meth:`open` made."""
+        for entity, destroy in ((self._timer, self.node.destroy_timer), (self._sub, self.node.destroy_subscription),
+                                (self._pub, self.node.destroy_publisher)):
+            if entity is not None:
+                destroy(entity)
+        self._pub = self._sub = self._timer = None
+
+    def _set_link(self, up: bool, reason: str) -> None:
+        if up == self._link_up:
+            return
+        self._link_up = up
+        if not up:
+            self.stats.link_losses += 1
+            self._last_switch_seq = None  # a new simulator counts from scratch
+        self.listener(LinkChanged(up, reason, time.monotonic_ns()))
+
+    def _watch(self) -> None:
+        if self.node.count_publishers(self.switch_topic) > 0:
+            self._set_link(True, f"{self.switch_topic} has a publisher")
+        else:
+            self._set_link(False, f"{self.switch_topic} has no publisher any more")
+
+    def _on_switch(self, msg: SwitchEventMsg) -> None:
+        host_ns = time.monotonic_ns()
+        self.stats.frames_rx += 1
+        self._set_link(True, "switch event received")
+        if msg.switch_id > 3:
+            self.stats.bad_frames += 1
+            self.stats.last_error = f"{self.switch_topic}: switch_id {msg.switch_id} is not 0..3"
+            self.node.get_logger().warning(f"dropped a switch event: {self.stats.last_error}")
+            return
+        if self._last_switch_seq is not None:
+            step = (msg.sequence - self._last_switch_seq) & U32_SEQ
+            if step == 0 or step >= 0x80000000:
+                self.stats.switch_duplicates += 1
+                return
+            self.stats.switch_events_lost += step - 1
+        self._last_switch_seq = msg.sequence
+        self.stats.switch_events += 1
+        self._last_board = (msg.board_time_us, host_ns)
+        event = SwitchEvent(Switch(msg.switch_id), bool(msg.closed), msg.board_time_us & U32, msg.sequence & U16)
+        self.listener(SwitchReceived(event, host_ns, msg.board_time_us, host_ns))
+
+    def send_clutch_command(self, command: ClutchCommand, cause: Optional[SwitchReceived] = None) -> Optional[int]:
+        """Apply ``command`` by publishing it as the clutch state; return its sequence number.
+
+        The state is published even while no simulator is there (it is transient local, a
+        simulator that starts later gets it). ``cause``: see ``BoardAdapter.send_clutch_command``.
+        """
+        self._last_command = command
+        if self._pub is None:
+            return None
+        self._cmd_seq = (self._cmd_seq + 1) & U32_SEQ
+        now = time.monotonic_ns()
+        board_us = 0 if self._last_board is None else self._last_board[0] + (now - self._last_board[1]) // 1000
+        self._pub.publish(clutch_state_msg(command, self._cmd_seq, board_us, self.node.get_clock().now().to_msg()))
+        self.stats.frames_tx += 1
+        self.stats.commands_sent += 1
+        if cause is not None:
+            self.stats.latencies_s.append((time.monotonic_ns() - cause.board_host_ns) * 1e-9)
+        return self._cmd_seq

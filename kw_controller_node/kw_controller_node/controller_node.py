@@ -1,0 +1,318 @@
+"""``kw_controller_node``: the knee-clutch controller (thesis section 4.1.3) on a board adapter.
+
+The node maps parameters, topics and services onto :class:`kw_controller_node.fsm.ClutchFsm` and
+one board adapter (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-protocol.md``).
+
+Topics (QoS in ``docs/architecture.md``):
+
+* ``/controller/state`` (kw_msgs/ControllerState, transient local): on every change and at 10 Hz.
+  ``fsm_state`` holds the walking states 0..3 as they are; a latched fall or lost link is
+  ``FALLEN`` (``link_up`` and ``last_fault`` tell which); disarmed (``armed`` false) it holds the
+  state that arming would start in.
+* ``/controller/clutch_command`` (kw_msgs/ClutchCommand): every command written to the board,
+  with the board's sequence number of the command and the switch event that caused it.
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at 1 Hz: board link, latency, state machine.
+* board ``sim`` only: ``/board/switches`` in, ``/board/clutch_state`` out (:mod:`.boards.sim_board`).
+
+Services (std_srvs/Trigger): ``/controller/arm``, ``/controller/disarm``, ``/controller/reset``.
+
+The serial and CAN adapters call back on their worker thread; the events go through an
+:class:`~kw_controller_node.node_common.Inbox` to the executor thread, where the state machine
+runs and the command is written. A lost link is answered with ``ClutchFsm.link_lost()`` (both
+clutches engaged, latched until ``/controller/reset``); the adapter writes that command as soon
+as the link is back.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Union
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
+from kw_msgs.msg import ControllerState
+
+from kw_controller_node.boards.base import AckReceived, BoardAdapter, BoardEvent, LinkChanged, SwitchReceived
+from kw_controller_node.boards.can_board import CanBoard
+from kw_controller_node.boards.serial_board import SerialBoard
+from kw_controller_node.boards.sim_board import SimBoard
+from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmError, FsmState, Reaction
+from kw_controller_node.node_common import Inbox, Param, check_choices, declare_all, spin_node
+from kw_controller_node.signals import ClutchCommand
+
+NODE_NAME = "kw_controller_node"
+
+PARAMS = (
+    Param("board", "serial", "board adapter: serial (pyserial), can (python-can) or sim (ROS topics, no wire)",
+          choices=("serial", "can", "sim"), read_only=True),
+    Param("serial_port", "/dev/ttyUSB0", "serial: the port's path (a device, a pty, or a link to one)",
+          read_only=True),
+    Param("baud_rate", 115200, "serial: line speed in bit/s (8N1)", limits=(50, 4_000_000), read_only=True),
+    Param("can_interface", "socketcan", "can: python-can interface name (socketcan, virtual, udp_multicast, ...)",
+          read_only=True),
+    Param("can_channel", "can0", "can: the interface's channel (can0, a multicast group, ...)", read_only=True),
+    Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
+    Param("debounce", 0.005, "s of board time: a closing of a switch this soon after its last accepted one "
+          "is a bounce", limits=(0.0, 1.0)),
+    Param("start_state", 0, "walking state that arming starts in: 0 wait inner kneestrike, 1 inner heelstrike, "
+          "2 outer kneestrike, 3 outer heelstrike", limits=(0, 3)),
+    Param("armed_at_start", True, "arm the state machine at start (in start_state)", read_only=True),
+    Param("heartbeat_timeout", 0.5, "s without a good frame from the board before the link is lost (serial, can)",
+          limits=(0.05, 10.0)),
+)
+
+STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+STATE_PERIOD = 0.1
+DIAGNOSTICS_PERIOD = 1.0
+
+Adapter = Union[BoardAdapter, SimBoard]
+
+
+def state_message_value(state: FsmState, start_state: FsmState) -> int:
+    """``ControllerState.fsm_state`` for ``state``: walking states as they are, a latch FALLEN,
+    disarmed the state arming starts in."""
+    if state.walking:
+        return int(state)
+    if state is FsmState.DISARMED:
+        return int(start_state)
+    return ControllerState.FALLEN
+
+
+def latency_figures(latencies_s) -> tuple[float, float]:
+    """(median, p99) in seconds of the recorded latencies; NaN when there are none."""
+    if not latencies_s:
+        return math.nan, math.nan
+    values = np.fromiter(latencies_s, dtype=float)
+    return float(np.median(values)), float(np.percentile(values, 99))
+
+
+class ControllerNode(Node):
+    """The controller node (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        # Registered before declaring, so that start-up values pass the same checks.
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        declare_all(self, PARAMS)
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.board_kind: str = value("board")
+        self.fsm = ClutchFsm(FsmState(value("start_state")), debounce_us=round(value("debounce") * 1e6),
+                             armed=value("armed_at_start"))
+        self.last_fault = ""
+        self.last_latency = math.nan
+        self.last_ack_rtt = math.nan
+        self.state_pub = self.create_publisher(ControllerState, "/controller/state", STATE_QOS)
+        self.command_pub = self.create_publisher(ClutchCommandMsg, "/controller/clutch_command", COMMAND_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_service(Trigger, "/controller/arm", self._srv_arm)
+        self.create_service(Trigger, "/controller/disarm", self._srv_disarm)
+        self.create_service(Trigger, "/controller/reset", self._srv_reset)
+        self._inbox: Inbox[BoardEvent] = Inbox(self, self._on_board_event)
+        self.adapter, self.hardware_id = self._make_adapter()
+        self.adapter.open()
+        self._write(self.fsm.command)  # kept by the adapter until the link is up
+        self.create_timer(STATE_PERIOD, self.publish_state)
+        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
+        self.publish_state()
+        self.get_logger().info(f"board {self.board_kind} on {self.hardware_id}; state {self.fsm.state.name}")
+
+    # -- set-up -----------------------------------------------------------------------------------
+    def _make_adapter(self) -> tuple[Adapter, str]:
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        timing = dict(heartbeat_timeout=value("heartbeat_timeout"))
+        if self.board_kind == "serial":
+            port = value("serial_port")
+            return SerialBoard(port, self._inbox.put, baudrate=value("baud_rate"), **timing), port
+        if self.board_kind == "can":
+            interface, channel = value("can_interface"), value("can_channel")
+            return (CanBoard(interface, channel, self._inbox.put, base_id=value("can_base_id"), **timing),
+                    f"{interface}:{channel}")
+        # The sim board calls back on this (the executor) thread already.
+        return SimBoard(self, self._on_board_event), "ROS /board/switches, /board/clutch_state"
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            reason = check_choices(PARAMS, p)
+            if reason is None and p.name in ("serial_port", "can_interface", "can_channel") and not p.value:
+                reason = f"parameter {p.name}: expected a non-empty string"
+            if reason is None and p.name == "can_base_id" and p.value % 0x10:
+                reason = f"parameter can_base_id: expected a multiple of 0x10, got 0x{p.value:x}"
+            if reason is not None:
+                self.get_logger().warning(f"refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        fsm: Optional[ClutchFsm] = getattr(self, "fsm", None)
+        if fsm is not None:  # after start-up: apply the run-time parameters
+            for p in params:
+                if p.name == "debounce":
+                    fsm.debounce_us = round(p.value * 1e6)
+                elif p.name == "start_state":
+                    fsm.start_state = FsmState(p.value)
+                elif p.name == "heartbeat_timeout" and isinstance(self.adapter, BoardAdapter):
+                    self.adapter.heartbeat_timeout = p.value
+        return SetParametersResult(successful=True)
+
+    def close(self) -> None:
+        """Stop the board adapter (its thread and its wire)."""
+        adapter = getattr(self, "adapter", None)
+        if adapter is not None:
+            adapter.close()
+
+    # -- board events (executor thread) --------------------------------------------------------
+    def _on_board_event(self, event: BoardEvent) -> None:
+        if isinstance(event, SwitchReceived):
+            ev = event.event
+            reaction = self.fsm.on_switch(ev.switch, ev.closed, event.board_us)
+            if reaction.fault is not None:
+                self._note_fault(reaction, f"{ev.switch.name} {'closed' if ev.closed else 'opened'} in "
+                                           f"{self.fsm.state.name if reaction.fell else 'the cycle'} "
+                                           f"(board t={event.board_us} us, seq {ev.seq})")
+            self._apply(reaction, cause=event)
+        elif isinstance(event, AckReceived):
+            if event.rtt_s is not None:
+                self.last_ack_rtt = event.rtt_s
+        elif isinstance(event, LinkChanged):
+            if event.up:
+                self.get_logger().info(f"board link up: {event.reason}")
+                self._write(self.fsm.command)  # what the machine holds (the adapter re-sent it too)
+                self.publish_state()
+            else:
+                self.get_logger().error(f"board link lost: {event.reason}; clutches to the safe state")
+                reaction = self.fsm.link_lost()
+                self._note_fault(reaction, event.reason)
+                self._apply(reaction)
+
+    def _note_fault(self, reaction: Reaction, detail: str) -> None:
+        assert reaction.fault is not None
+        self.last_fault = f"{reaction.fault.name}: {detail}"
+        log = self.get_logger().error if reaction.fell or reaction.fault is FaultKind.LINK_LOST \
+            else self.get_logger().warning
+        log(f"fault {self.last_fault}")
+
+    def _apply(self, reaction: Reaction, cause: Optional[SwitchReceived] = None) -> None:
+        if reaction.command is not None:
+            self._write(reaction.command, cause)
+        self.publish_state()
+
+    def _write(self, command: ClutchCommand, cause: Optional[SwitchReceived] = None) -> None:
+        seq = self.adapter.send_clutch_command(command, cause)
+        if seq is None:  # link down: the adapter keeps it and writes it when the link is back
+            return
+        if cause is not None and self.adapter.stats.latencies_s:
+            self.last_latency = self.adapter.stats.latencies_s[-1]
+        msg = ClutchCommandMsg()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.board_kind
+        msg.sequence = seq
+        msg.engage = [command.inner, command.outer]
+        if cause is not None:
+            msg.trigger_board_time_us = cause.board_us
+            msg.trigger_sequence = cause.event.seq
+        self.command_pub.publish(msg)
+
+    # -- services ---------------------------------------------------------------------------------
+    def _operate(self, response: Trigger.Response, action: str) -> Trigger.Response:
+        try:
+            if action == "arm" and not self.adapter.link_up:
+                raise FsmError("arm: refused while the board link is down")
+            reaction = getattr(self.fsm, action)()
+        except FsmError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"/controller/{action} refused: {exc}")
+            return response
+        if action == "reset":
+            self.last_fault = ""
+        self._apply(reaction)
+        response.success, response.message = True, f"{action}: now {self.fsm.state.name}"
+        self.get_logger().info(response.message)
+        return response
+
+    def _srv_arm(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._operate(response, "arm")
+
+    def _srv_disarm(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._operate(response, "disarm")
+
+    def _srv_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._operate(response, "reset")
+
+    # -- outputs ----------------------------------------------------------------------------------
+    def state_message(self) -> ControllerState:
+        """The present ``/controller/state``."""
+        c = self.fsm.counters
+        command = self.fsm.command
+        msg = ControllerState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.fsm_state = state_message_value(self.fsm.state, self.fsm.start_state)
+        msg.armed = self.fsm.armed
+        msg.link_up = self.adapter.link_up
+        msg.board = self.board_kind
+        msg.clutch_engaged = [command.inner, command.outer]
+        msg.switch_events = c.accepted
+        msg.bounces_filtered = c.bounces
+        msg.faults = c.faults
+        msg.falls = c.faults_by_kind[FaultKind.BENT_KNEE_LANDING]
+        msg.steps = c.heelstrikes
+        msg.bad_frames = self.adapter.stats.bad_frames
+        msg.last_fault = self.last_fault
+        msg.last_latency = self.last_latency
+        return msg
+
+    def publish_state(self) -> None:
+        """Publish ``/controller/state`` now."""
+        self.state_pub.publish(self.state_message())
+
+    def diagnostics(self) -> DiagnosticArray:
+        """The present ``/diagnostics``: board link, latency and state machine."""
+        stats = self.adapter.stats
+        median, p99 = latency_figures(stats.latencies_s)
+        c = self.fsm.counters
+
+        def status(name: str, level: bytes, message: str, **values: object) -> DiagnosticStatus:
+            return DiagnosticStatus(level=level, name=f"{NODE_NAME}: {name}", message=message,
+                                    hardware_id=self.hardware_id,
+                                    values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+
+        link = status("board link", DiagnosticStatus.OK if self.adapter.link_up else DiagnosticStatus.ERROR,
+                      "link up" if self.adapter.link_up else f"link down: {stats.last_error or 'board not heard yet'}",
+                      board=self.board_kind, link_up=self.adapter.link_up, connects=stats.connects,
+                      link_losses=stats.link_losses, frames_rx=stats.frames_rx, frames_tx=stats.frames_tx,
+                      bad_frames=stats.bad_frames, switch_events_lost=stats.switch_events_lost,
+                      board_safe_state=stats.board_safe_state, last_error=stats.last_error)
+        latency = status("latency", DiagnosticStatus.OK,
+                         "no switch event yet" if math.isnan(median) else
+                         f"switch to clutch command: median {median * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms",
+                         median_s=median, p99_s=p99, last_s=self.last_latency, count=len(stats.latencies_s),
+                         last_ack_rtt_s=self.last_ack_rtt)
+        state = self.fsm.state
+        level = (DiagnosticStatus.ERROR if state in (FsmState.FALLEN, FsmState.LINK_LOST)
+                 else DiagnosticStatus.WARN if c.faults else DiagnosticStatus.OK)
+        fsm = status("state machine", level, f"{state.name}" + (f"; last fault {self.last_fault}" if self.last_fault else ""),
+                     state=state.name, armed=self.fsm.armed, steps=c.heelstrikes, accepted=c.accepted,
+                     bounces=c.bounces, ignored=c.ignored, faults=c.faults,
+                     **{f"faults_{k.name.lower()}": n for k, n in c.faults_by_kind.items()})
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [link, latency, fsm]
+        return msg
+
+    def publish_diagnostics(self) -> None:
+        """Publish ``/diagnostics`` now."""
+        self.diag_pub.publish(self.diagnostics())
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run the node until SIGINT (exit 0); a refused start-up parameter exits 2 with the reason."""
+    return spin_node(ControllerNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,152 @@
+"""``kw_board_emulator``: the controller board's side of the wire, wired to the simulator over ROS.
+
+It runs :class:`kw_controller_node.emulator.BoardEmulator` on a pty pair it makes (``link``
+``serial``) or on a named python-can interface (``link`` ``can``), so that the controller's real
+serial and CAN adapters can be driven by the simulated walker:
+
+* ``/board/switches`` (kw_msgs/SwitchEvent, from kw_sim_node) in: each transition becomes a board
+  switch-event frame. The frame carries the board's own clock at reception (as a real board
+  stamps its inputs), not the simulator's ``board_time_us``, so that every frame of the wire is
+  on one board clock.
+* ``/board/clutch_state`` (kw_msgs/ClutchState, reliable, transient local) out: the clutches as
+  the board applies them (the commands received over the wire, after ``clutch_delay``; both
+  engaged when the host's heartbeat stops), published once at start too.
+* Fault injection, settable while running: ``latency``, ``jitter``, ``loss``, ``corruption``,
+  ``clutch_delay``, ``seed`` (see :class:`kw_controller_node.emulator.FaultInjection`).
+
+The first line on stdout is where the controller finds the board: the serial port's path
+(``port_link`` when given: a symbolic link to the pty, replaced on each start, removed on exit)
+or ``<can_interface>:<can_channel>``. Nothing is printed on stdout before it (ROS logs go to stderr).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from kw_msgs.msg import ClutchState as ClutchStateMsg
+from kw_msgs.msg import SwitchEvent as SwitchEventMsg
+
+from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS, clutch_state_msg
+from kw_controller_node.emulator import BoardEmulator, CanLink, EmulatorLink, FaultInjection, SerialPtyLink
+from kw_controller_node.node_common import Inbox, Param, check_choices, declare_all, spin_node
+from kw_controller_node.signals import ClutchCommand, Switch
+
+NODE_NAME = "kw_board_emulator"
+
+# Parameter name -> FaultInjection field.
+FAULT_FIELDS = {"latency": "latency_s", "jitter": "jitter_s", "loss": "loss", "corruption": "corruption",
+                "clutch_delay": "clutch_delay_s", "seed": "seed"}
+
+PARAMS = (
+    Param("link", "serial", "wire: serial (a pty pair made here) or can (a python-can interface)",
+          choices=("serial", "can"), read_only=True),
+    Param("port_link", "", "serial: path of a symbolic link to the pty, made at start (empty: none)",
+          read_only=True),
+    Param("can_interface", "socketcan", "can: python-can interface name", read_only=True),
+    Param("can_channel", "can0", "can: the interface's channel", read_only=True),
+    Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
+    Param("heartbeat_period", 0.02, "s between board heartbeats", limits=(0.001, 1.0), read_only=True),
+    Param("host_timeout", 0.5, "s without a host frame before the board engages both clutches by itself",
+          limits=(0.01, 10.0), read_only=True),
+    Param("latency", 0.0, "s added to every board-to-host frame", limits=(0.0, 10.0)),
+    Param("jitter", 0.0, "s, a uniform random delay in [0, jitter] added to every board-to-host frame",
+          limits=(0.0, 10.0)),
+    Param("loss", 0.0, "probability that a board-to-host frame is dropped", limits=(0.0, 1.0)),
+    Param("corruption", 0.0, "probability that a board-to-host frame is corrupted (serial: a bit flipped; "
+          "can: an error frame instead)", limits=(0.0, 1.0)),
+    Param("clutch_delay", 0.0, "s between a clutch command's arrival and the board applying it", limits=(0.0, 10.0)),
+    Param("seed", 0, "seed of the injected faults' random stream", limits=(0, 2**31 - 1)),
+)
+
+
+class BoardEmulatorNode(Node):
+    """The emulated board node (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        declare_all(self, PARAMS)
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.faults = FaultInjection(**{f: value(p) for p, f in FAULT_FIELDS.items()})
+        link, self.location = self._make_link()
+        self.clutch_pub = self.create_publisher(ClutchStateMsg, "/board/clutch_state", CLUTCH_STATE_QOS)
+        self._inbox: Inbox[tuple[ClutchCommand, int, int]] = Inbox(self, self._publish_clutch)
+        self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, faults=self.faults,
+                                      heartbeat_period=value("heartbeat_period"), host_timeout=value("host_timeout"))
+        self.switch_sub = self.create_subscription(SwitchEventMsg, "/board/switches", self._on_switch, SWITCHES_QOS)
+        self.bad_switch_events = 0
+        self._publish_clutch((self.emulator.clutches, 0, self.emulator.now_us()))
+        self.emulator.start()
+
+    def _make_link(self) -> tuple[EmulatorLink, str]:
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        if value("link") == "serial":
+            link = SerialPtyLink(value("port_link") or None)
+            return link, link.port
+        interface, channel = value("can_interface"), value("can_channel")
+        return CanLink(interface, channel, base_id=value("can_base_id")), f"{interface}:{channel}"
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {}
+        for p in params:
+            reason = check_choices(PARAMS, p)
+            if reason is None and p.name in ("can_interface", "can_channel") and not p.value:
+                reason = f"parameter {p.name}: expected a non-empty string"
+            if reason is None and p.name == "can_base_id" and p.value % 0x10:
+                reason = f"parameter can_base_id: expected a multiple of 0x10, got 0x{p.value:x}"
+            if reason is not None:
+                self.get_logger().warning(f"refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+            if p.name in FAULT_FIELDS:
+                changes[FAULT_FIELDS[p.name]] = p.value
+        emulator: Optional[BoardEmulator] = getattr(self, "emulator", None)
+        if changes and emulator is not None:
+            try:  # FaultInjection is the one place that knows what a valid fault is
+                faults = dataclasses.replace(emulator.faults, **changes)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=f"fault injection: {exc}")
+            emulator.set_faults(faults)
+            self.get_logger().info(f"faults now {faults}")
+        return SetParametersResult(successful=True)
+
+    def _on_switch(self, msg: SwitchEventMsg) -> None:
+        if msg.switch_id > 3:
+            self.bad_switch_events += 1
+            self.get_logger().warning(f"/board/switches: dropped an event with switch_id {msg.switch_id} (not 0..3)")
+            return
+        self.emulator.switch(Switch(msg.switch_id), bool(msg.closed))
+
+    def _on_clutch(self, clutches: ClutchCommand, t_us: int) -> None:
+        # On an emulator thread: hand over to the executor thread.
+        seq = self.emulator.applied_seq
+        self._inbox.put((clutches, 0 if seq is None else seq, t_us))
+
+    def _publish_clutch(self, item: tuple[ClutchCommand, int, int]) -> None:
+        clutches, seq, t_us = item
+        self.clutch_pub.publish(clutch_state_msg(clutches, seq, t_us, self.get_clock().now().to_msg()))
+
+    def close(self) -> None:
+        """Stop the emulated board and release the wire (the pty and its link go away)."""
+        emulator = getattr(self, "emulator", None)
+        if emulator is not None:
+            emulator.stop()
+
+
+def _make() -> BoardEmulatorNode:
+    node = BoardEmulatorNode()
+    print(node.location, flush=True)  # the first line on stdout: where the controller finds the board
+    node.get_logger().info(f"board on {node.location}")
+    return node
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run the emulated board until SIGINT (exit 0); a refused start-up parameter exits 2 with the reason."""
+    return spin_node(_make, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
