@@ -11,8 +11,19 @@ That estimate may come out with impossible signs (the thesis's did on real data)
 and b1 fixed and g known), with bounds that keep masses and lengths positive, by nonlinear
 least squares on the same residual.
 
+Under marker noise the linear estimate collapses (already at 0.01 mm): rows 1-2 of W a = 0 are
+homogeneous and the scale enters only through row 3, whose terms are about 100 times smaller
+than row 1's; noise in the twice-differentiated angles (errors in the regressor itself) then
+makes least squares shrink the seven unknowns towards zero, and the two directions of a1..a7
+that no physical parameter set can produce are barely determined by the data.
+:func:`estimate_weak` avoids all three causes: the equations are integrated against smooth test
+functions over windows of each swing phase, so that the accelerations are removed by
+integration by parts and only the angles and their first differences enter (the *weak form*,
+:func:`weak_form_rows`); each of the three equations is normalised by the size of its terms;
+and the fit is on the five physical parameters within bounds.
+
 W and a(params) come from the model library's symbolic derivation, the single source of the
-equations (:mod:`kw_sim_node.walker.derivation`).
+equations (:mod:`kw_sim_node.walker.derivation`); the weak form's matrices are derived from W.
 """
 from __future__ import annotations
 
@@ -67,6 +78,89 @@ def _functions() -> tuple[Callable, Callable]:
         return np.asarray(a_fun(tuple(params)), dtype=float).reshape(9)
 
     return W, a
+
+
+@cache
+def _weak_functions() -> tuple[Callable, Callable]:
+    """Numeric P(q, dq) and R(q, dq) (3x9 each) with W(q, dq, ddq) = d/dt P + R.
+
+    W is linear in the accelerations, W = A(q) ddq + B(q, dq); P = A(q) dq is the momentum
+    part and R = W - dP/dt = B - (dA/dt) dq holds no acceleration (checked symbolically).
+    """
+    import sympy as sp
+
+    from kw_sim_node.walker.derivation import derive
+
+    d = derive()
+    s = d.sym
+    P = sp.zeros(3, 9)
+    R = sp.zeros(3, 9)
+    for i in range(3):
+        for j in range(9):
+            w = d.regressor[i, j]
+            p = sum(sp.diff(w, s.ddq[k]) * s.dq[k] for k in range(3))
+            dp = sum(sp.diff(p, s.q[k]) * s.dq[k] + sp.diff(p, s.dq[k]) * s.ddq[k] for k in range(3))
+            r = sp.expand(w - dp)
+            if any(r.has(x) for x in s.ddq):
+                raise AssertionError(f"weak form: R[{i},{j}] still holds an acceleration: {r}")
+            P[i, j], R[i, j] = p, sp.simplify(r)
+    fp = [sp.lambdify((s.q, s.dq), P[k // 9, k % 9], modules="numpy") for k in range(27)]
+    fr = [sp.lambdify((s.q, s.dq), R[k // 9, k % 9], modules="numpy") for k in range(27)]
+
+    def build(fs: list[Callable]) -> Callable:
+        def f(q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+            n = q.shape[0]
+            qt, dqt = tuple(q.T), tuple(dq.T)
+            out = np.empty((n, 3, 9))
+            for k, fk in enumerate(fs):
+                out[:, k // 9, k % 9] = np.broadcast_to(fk(qt, dqt), (n,))
+            return out
+        return f
+
+    return build(fp), build(fr)
+
+
+def weak_form_rows(q: np.ndarray, rate: float, width: float = 0.2, stride: float | None = None,
+                   power: int = 4) -> np.ndarray:
+    """The regressor integrated against test functions over windows of one continuous phase.
+
+    For each window [t0, t0 + width] and test function phi(s) = sin(pi s)^power (s from 0 to
+    1 over the window; phi and its first power-1 derivatives vanish at both ends), the row
+    block is the integral of phi W dt = integral of (phi R - phi' P) dt (by parts), which needs
+    only q and dq: dq is taken by second-order central differences of ``q`` (n, 3) at ``rate``
+    (Hz); the windows smooth the noise. Windows start every ``stride`` seconds (default width/4).
+    Returns (windows, 3, 9); zero windows if the phase is shorter than ``width``. With power 4
+    the trapezoidal integration error is O(h^4).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    m = int(round(width * rate)) + 1
+    if n < max(m, 3) or m < 5:
+        return np.empty((0, 3, 9))
+    dt = 1.0 / rate
+    dq = np.gradient(q, dt, axis=0, edge_order=2)
+    fP, fR = _weak_functions()
+    P, R = fP(q, dq), fR(q, dq)
+    s = np.linspace(0.0, 1.0, m)
+    T = (m - 1) * dt
+    phi = np.sin(np.pi * s) ** power
+    dphi = power * np.sin(np.pi * s) ** (power - 1) * np.cos(np.pi * s) * np.pi / T
+    step = max(1, int(round((stride if stride else width / 4) * rate)))
+    starts = range(0, n - m + 1, step)
+    return np.array([dt * (np.tensordot(phi, R[a:a + m], 1) - np.tensordot(dphi, P[a:a + m], 1)) for a in starts])
+
+
+def equation_weights(rows: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """One weight per equation (q1, q2, q3 rows): the inverse RMS size of its terms W_rj a_j.
+
+    ``rows``: (n, 3, 9). Normalising each equation by its own torque scale keeps the two
+    homogeneous equations (which carry no scale) from drowning the third, whose terms are
+    about 100 times smaller and alone hold the fixed pair.
+    """
+    size = np.sqrt(np.mean(np.sum((rows * np.asarray(a)) ** 2, axis=2), axis=0))
+    if not np.all(size > 0):
+        raise ValueError(f"equation_weights: an equation has no terms in these data (sizes {size})")
+    return 1.0 / size
 
 
 def regressor(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
@@ -175,6 +269,54 @@ def _a_of_physical(theta: np.ndarray, ms: float, b1: float, g: float) -> np.ndar
     return _functions()[1](np.array([a1, b1, a2, b2, mH, mt, ms, g, 0.0]))
 
 
+def _fit_physical(rows: np.ndarray, n: int, method: str, ms: float, b1: float, g: float,
+                  initial: WalkerParams | None, lower: float, upper_length: float, upper_mass: float,
+                  rcond: float, weighted: bool) -> Estimate:
+    """Bounded nonlinear least squares of ``rows`` (k, 3, 9) a(theta) = 0 over theta = (a1, a2, b2, mH, mt).
+
+    ``weighted``: each equation normalised by :func:`equation_weights`, first at the start
+    point, then once more at the first fit.
+    """
+    if ms <= 0 or b1 <= 0:
+        raise ValueError(f"{method}: fixed ms and b1 must be > 0, got ms={ms}, b1={b1}")
+    base = initial or WalkerParams()
+    lo = np.full(5, lower)
+    hi = np.array([upper_length] * 3 + [upper_mass] * 2)
+    starts = [np.clip(np.array([base.a1, base.a2, base.b2, base.mH, base.mt]), lo * 2, hi / 2)]
+    # A second start scaled like the fixed pair: lengths by b1/b1_0, masses by ms/ms_0.
+    ls_, ms_ = b1 / base.b1, ms / base.ms
+    starts.append(np.clip(np.array([base.a1 * ls_, base.a2 * ls_, base.b2 * ls_, base.mH * ms_, base.mt * ms_]), lo * 2, hi / 2))
+
+    def solve(w: np.ndarray) -> object:
+        def resid(theta: np.ndarray) -> np.ndarray:
+            return (rows @ _a_of_physical(theta, ms, b1, g) * w).ravel()
+
+        best = None
+        for x0 in starts:
+            res = least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15,
+                                gtol=1e-15, max_nfev=2000)
+            if best is None or res.cost < best.cost:
+                best = res
+        return best
+
+    w = np.ones(3)
+    if weighted:
+        w = equation_weights(rows, _a_of_physical(starts[1], ms, b1, g))
+    best = solve(w)
+    if weighted:
+        w = equation_weights(rows, _a_of_physical(best.x, ms, b1, g))
+        starts.append(best.x)
+        best = solve(w)
+    a = _a_of_physical(best.x, ms, b1, g)
+    r = (rows @ a * w).ravel()
+    sv, cond, bad = _identifiability(best.jac, PHYSICAL_NAMES, rcond)
+    at_bound = [nm for nm, v, l, h in zip(PHYSICAL_NAMES, best.x, lo, hi) if np.isclose(v, l) or np.isclose(v, h)]
+    msg = ("at a bound: " + ", ".join(at_bound)) if at_bound else ""
+    physical = dict(zip(PHYSICAL_NAMES, map(float, best.x)))
+    physical.update(ms=ms, b1=b1, g=g)
+    return Estimate(method, PHYSICAL_NAMES, best.x.copy(), a, float(r @ r), cond, sv, n, bad, physical, msg)
+
+
 def estimate_bounded(
     samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     ms: float = THESIS_FIXED_MS,
@@ -190,35 +332,57 @@ def estimate_bounded(
 
     Minimises the same squared residual |W a(theta) - 0|^2 with ms and b1 fixed, by bounded
     nonlinear least squares (trust region reflective), from ``initial`` (default: the
-    library's default parameters scaled to the fixed ms, b1) and, if it lies inside the
-    bounds, from the physical parameters the linear estimate implies.
+    library's default parameters) and from those scaled to the fixed ms, b1.
     """
     W, n = _stack(samples)
-    base = initial or WalkerParams()
-    lo = np.full(5, lower)
-    hi = np.array([upper_length] * 3 + [upper_mass] * 2)
-    starts = [np.clip(np.array([base.a1, base.a2, base.b2, base.mH, base.mt]), lo * 2, hi / 2)]
-    # A second start scaled like the fixed pair: lengths by b1/b1_0, masses by ms/ms_0.
-    ls_, ms_ = b1 / base.b1, ms / base.ms
-    starts.append(np.clip(np.array([base.a1 * ls_, base.a2 * ls_, base.b2 * ls_, base.mH * ms_, base.mt * ms_]), lo * 2, hi / 2))
+    return _fit_physical(W.reshape(-1, 3, 9), n, "bounded", ms, b1, g, initial, lower, upper_length, upper_mass,
+                         rcond, weighted=False)
 
-    def resid(theta: np.ndarray) -> np.ndarray:
-        return W @ _a_of_physical(theta, ms, b1, g)
 
-    best = None
-    for x0 in starts:
-        res = least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
-        if best is None or res.cost < best.cost:
-            best = res
-    assert best is not None
-    a = _a_of_physical(best.x, ms, b1, g)
-    r = W @ a
-    sv, cond, bad = _identifiability(best.jac, PHYSICAL_NAMES, rcond)
-    at_bound = [nm for nm, v, l, h in zip(PHYSICAL_NAMES, best.x, lo, hi) if np.isclose(v, l) or np.isclose(v, h)]
-    msg = ("at a bound: " + ", ".join(at_bound)) if at_bound else ""
-    physical = dict(zip(PHYSICAL_NAMES, map(float, best.x)))
-    physical.update(ms=ms, b1=b1, g=g)
-    return Estimate("bounded", PHYSICAL_NAMES, best.x.copy(), a, float(r @ r), cond, sv, n, bad, physical, msg)
+DEFAULT_WEAK_WIDTH = 0.2
+"""s, the test-function window of :func:`estimate_weak` (a swing phase lasts about 0.35 s)."""
+
+
+def estimate_weak(
+    samples: Sequence[tuple[np.ndarray, ...]],
+    rate: float,
+    ms: float = THESIS_FIXED_MS,
+    b1: float = THESIS_FIXED_B1,
+    g: float = 9.81,
+    width: float = DEFAULT_WEAK_WIDTH,
+    initial: WalkerParams | None = None,
+    lower: float = 1e-6,
+    upper_length: float = 5.0,
+    upper_mass: float = 100.0,
+    rcond: float = 1e-8,
+) -> Estimate:
+    """The noise-robust estimate: weak form, equations normalised, physical parameters bounded.
+
+    ``samples``: per swing phase a tuple whose first entry is the (n, 3) model angles at
+    ``rate`` Hz, consecutive frames (the (q, dq, ddq) triples of :func:`swing_samples` do; dq
+    and ddq are not used, the weak form needs no filtered derivatives). Each phase gives the
+    rows of :func:`weak_form_rows` over windows of ``width`` s; a phase with a gap is split at
+    it. Then a1, a2, b2, mH, mt are fitted as in :func:`estimate_bounded`, with each equation
+    normalised by :func:`equation_weights`. ``samples`` of the estimate counts the windows.
+    """
+    if not rate > 0:
+        raise ValueError(f"estimate_weak: rate must be > 0 Hz, got {rate}")
+    if not 0 < width:
+        raise ValueError(f"estimate_weak: width must be > 0 s, got {width}")
+    from kw_mocap_node.kinematics import finite_runs
+
+    blocks = []
+    for sample in samples:
+        q = np.atleast_2d(np.asarray(sample[0], dtype=float))
+        for a, b in finite_runs(np.isfinite(q).all(axis=1)):
+            rows = weak_form_rows(q[a:b], rate, width)
+            if rows.size:
+                blocks.append(rows)
+    if not blocks:
+        raise ValueError(f"estimate_weak: no stretch of a swing phase without gaps lasts the window of {width:g} s")
+    rows = np.concatenate(blocks)
+    return _fit_physical(rows, rows.shape[0], "weak", ms, b1, g, initial, lower, upper_length, upper_mass,
+                         rcond, weighted=True)
 
 
 def relative_error(estimate: np.ndarray, truth: np.ndarray) -> float:

@@ -72,7 +72,8 @@ def lowpass(x: np.ndarray, rate: float, cutoff: float | None, order: int = 2) ->
     return sosfiltfilt(sos, x, axis=0, padlen=padlen)
 
 
-def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
+def finite_runs(ok: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each run of True in the boolean array ``ok``."""
     m = np.concatenate(([False], ok, [False])).astype(np.int8)
     d = np.diff(m)
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
@@ -102,7 +103,7 @@ def differentiate(
     for c in range(flat.shape[1]):
         for a, b in zip(cuts[:-1], cuts[1:]):
             seg = flat[a:b, c]
-            for s, e in _runs(np.isfinite(seg)):
+            for s, e in finite_runs(np.isfinite(seg)):
                 if e - s < max(min_frames, 3):
                     continue
                 x = seg[s:e]
