@@ -1,0 +1,341 @@
+"""kw_controller_node in its own process, with kw_board_emulator in another (serial over a pty pair,
+CAN over python-can udp_multicast) or on its own (board sim), over DDS on loopback.
+
+The reference for the clutch sequence is the thesis's rule (section 4.1.3), written out here
+independently of the state machine: at a kneestrike the pair that struck is locked, at a
+heelstrike the other pair is released.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+from pathlib import Path
+from typing import Iterator, Optional
+
+import pytest
+
+from harness import ProcessGroup, _mapped_shm_bases, _SHM_BASE, fastdds_shm_files, wait_until
+
+INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
+STRIDE = [INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT]
+START_CLUTCHES = (False, True)  # waiting for the inner kneestrike: inner free, outer locked
+SAFE = (True, True)
+FALLEN = 4  # ControllerState.FALLEN
+TIMEOUT = 20.0  # generous: the machine stalls at times
+CAN_GROUP = "239.74.163.9"
+
+
+def thesis_clutches(switches: list[int], start: tuple[bool, bool] = START_CLUTCHES) -> list[tuple[bool, bool]]:
+    """The clutches after each closing of ``switches``, by the thesis's rule (an independent model)."""
+    engaged = list(start)
+    out = []
+    for sw in switches:
+        pair = 0 if sw in (INNER_KNEE, INNER_FOOT) else 1
+        if sw in (INNER_KNEE, OUTER_KNEE):
+            engaged[pair] = True  # kneestrike: lock the pair that struck
+        else:
+            engaged[1 - pair] = False  # heelstrike: release the other pair, the new swing pair
+        out.append(tuple(engaged))
+    return out
+
+
+class Watch:
+    """The test client's view of the controller's and the board's topics."""
+
+    def __init__(self, client) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from kw_msgs.msg import ClutchCommand, ClutchState, ControllerState, SwitchEvent
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_srvs.srv import Trigger
+
+        self.client = client
+        node = client.node
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.clutch_states: list = []
+        self.commands: list = []
+        self.states: list = []
+        self.diagnostics: list = []
+        node.create_subscription(ClutchState, "/board/clutch_state", self.clutch_states.append, latched)
+        node.create_subscription(ClutchCommand, "/controller/clutch_command", self.commands.append, deep)
+        node.create_subscription(ControllerState, "/controller/state", self.states.append, latched)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.switch_pub = node.create_publisher(SwitchEvent, "/board/switches", deep)
+        self._switch_cls = SwitchEvent
+        self.trigger = {name: node.create_client(Trigger, f"/controller/{name}") for name in ("arm", "disarm", "reset")}
+        self._trigger_req = Trigger.Request
+        self.set_params = node.create_client(SetParameters, "/kw_controller_node/set_parameters")
+        self._set_req = SetParameters.Request
+        self.seq = 0
+
+    @property
+    def state(self):
+        """The last /controller/state."""
+        return self.states[-1] if self.states else None
+
+    def until(self, cond, what: str, timeout: float = TIMEOUT) -> None:
+        """Spin until ``cond`` holds."""
+        self.client.spin_until(cond, timeout, what)
+
+    def switch(self, switch_id: int, closed: bool = True, board_time_us: Optional[int] = None) -> None:
+        """Publish one switch transition (sequence numbers counted here)."""
+        self.seq += 1
+        msg = self._switch_cls()
+        msg.header.stamp = self.client.node.get_clock().now().to_msg()
+        msg.switch_id = switch_id
+        msg.closed = closed
+        msg.board_time_us = board_time_us if board_time_us is not None else 1_000_000 + self.seq * 250_000
+        msg.sequence = self.seq
+        self.switch_pub.publish(msg)
+
+    def clutches(self) -> Optional[tuple[bool, bool]]:
+        """The last /board/clutch_state, as (inner, outer)."""
+        return tuple(bool(x) for x in self.clutch_states[-1].engaged) if self.clutch_states else None
+
+    def wait_clutches(self, expected: tuple[bool, bool], what: str) -> None:
+        """Spin until /board/clutch_state reports ``expected``."""
+        self.until(lambda: self.clutches() == expected, f"{what}: clutch state {expected} (now {self.clutches()})")
+
+    def stride(self, switches: list[int] = STRIDE) -> list[tuple[bool, bool]]:
+        """Play ``switches`` (closings), each after the board applied the previous command; return the states seen."""
+        seen = []
+        for sw, expected in zip(switches, thesis_clutches(switches)):
+            n = len(self.clutch_states)
+            self.switch(sw)
+            self.until(lambda: len(self.clutch_states) > n and self.clutches() == expected,
+                       f"the clutch state {expected} after switch {sw} (seen {self.clutches()})")
+            seen.append(self.clutches())
+        return seen
+
+    def call(self, name: str):
+        """Call /controller/<name> (std_srvs/Trigger)."""
+        return self.client.call(self.trigger[name], self._trigger_req())
+
+    def set_parameter(self, name: str, value):
+        """Set one parameter of the controller; return the SetParametersResult."""
+        from rclpy.parameter import Parameter
+
+        req = self._set_req()
+        req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        return self.client.call(self.set_params, req).results[0]
+
+    def status(self, name: str):
+        """The last diagnostic status named ``kw_controller_node: <name>``."""
+        for array in reversed(self.diagnostics):
+            for st in array.status:
+                if st.name == f"kw_controller_node: {name}":
+                    return st
+        return None
+
+
+def status_values(status) -> dict[str, str]:
+    """The key/values of a DiagnosticStatus."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def private_netns_reason() -> str:
+    """Empty if this process sees loopback only (a private network namespace, as ``scripts/test``
+    makes), else why udp_multicast is not used here."""
+    # /proc/self/net/dev lists the interfaces of this process's namespace (/sys may show the host's).
+    with open("/proc/self/net/dev") as f:
+        interfaces = sorted(line.split(":", 1)[0].strip() for line in f.readlines()[2:])
+    if interfaces == ["lo"]:
+        return ""
+    return (f"network interfaces {interfaces} besides loopback: not in a private network namespace "
+            "(run through scripts/test), and udp_multicast is not used on the host's network")
+
+
+def enable_loopback_multicast() -> None:
+    """In the private namespace: multicast on lo, and a route for it (idempotent)."""
+    subprocess.run(["ip", "link", "set", "lo", "multicast", "on"], check=True)
+    subprocess.run(["ip", "route", "replace", "224.0.0.0/4", "dev", "lo"], check=True)
+
+
+def start_emulator(processes: ProcessGroup, name: str, wire: str, tmp_path: Path, *params: str):
+    """Start kw_board_emulator on ``wire``; return (process, the controller's parameters to reach it)."""
+    if wire == "serial":
+        port = str(tmp_path / "ttyKW")
+        proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=serial",
+                               "-p", f"port_link:={port}", *params)
+        wait_until(lambda: os.path.exists(port) or not proc.running(), TIMEOUT, f"the pty link {port}")
+        assert proc.running(), proc.log()
+        return proc, ["-p", "board:=serial", "-p", f"serial_port:={port}"]
+    can = ["-p", "can_interface:=udp_multicast", "-p", f"can_channel:={CAN_GROUP}"]
+    proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=can", *can, *params)
+    return proc, ["-p", "board:=can", *can]
+
+
+def start_controller(processes: ProcessGroup, *params: str):
+    """Start kw_controller_node with ``params`` (``-p name:=value`` pairs)."""
+    return processes.start("controller", "kw_controller_node", "--ros-args", *params)
+
+
+def kill(proc) -> set[str]:
+    """SIGKILL ``proc`` (a crash: no exit handler runs); return the /dev/shm names it had mapped."""
+    maps = Path(f"/proc/{proc.process.pid}/maps").read_text()
+    mine = {line.split("/dev/shm/", 1)[1].split()[0] for line in maps.splitlines() if "/dev/shm/" in line}
+    proc.process.send_signal(signal.SIGKILL)
+    proc.process.wait(10)
+    return mine
+
+
+def remove_left_by(names: set[str]) -> None:
+    """Remove the Fast DDS files of ``names`` (a killed process's) that no live process maps any more."""
+    still = _mapped_shm_bases()
+    for name in fastdds_shm_files():
+        base = _SHM_BASE.match(name).group(1)
+        if (base in names or name in names) and base not in still:
+            try:
+                os.unlink(f"/dev/shm/{name}")
+            except FileNotFoundError:
+                pass
+
+
+@pytest.fixture
+def crashed_files(shm_guard: None) -> Iterator[set[str]]:
+    """Names of /dev/shm files of processes a test killed; removed once every other process and the
+    test's client have gone (set up before ``processes`` and ``ros_client``, so torn down after them)."""
+    names: set[str] = set()
+    yield names
+    remove_left_by(names)
+
+
+@pytest.mark.parametrize("wire", ["serial", "can"])
+def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None:
+    """A stride of switch events through the emulated board: the thesis's clutch sequence, the counters,
+    a bent-knee landing, reset and arm; SIGINT exits 0 for both."""
+    if wire == "can":
+        reason = private_netns_reason()
+        if reason:
+            pytest.skip(reason)
+        enable_loopback_multicast()
+    watch = Watch(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", wire, tmp_path)
+    controller = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
+    watch.wait_clutches(START_CLUTCHES, "armed at start")
+    assert watch.state.armed and watch.state.board == wire and watch.state.fsm_state == INNER_KNEE
+
+    seen = watch.stride(STRIDE)
+    assert seen == [(True, True), (True, False), (True, True), (False, True)]
+    watch.until(lambda: watch.state.steps == 2, "two steps counted")
+    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 4, "four caused commands")
+    s = watch.state
+    assert (s.fsm_state, s.switch_events, s.faults, s.falls, s.bad_frames) == (INNER_KNEE, 4, 0, 0, 0)
+    assert tuple(s.clutch_engaged) == START_CLUTCHES and s.last_fault == ""
+    assert 0 < s.last_latency < 1.0
+
+    # Every command the board applied was published by the controller, same sequence number and state.
+    caused = [c for c in watch.commands if c.trigger_board_time_us > 0]
+    assert [tuple(bool(x) for x in c.engage) for c in caused] == thesis_clutches(STRIDE)
+    by_seq = {c.sequence: tuple(bool(x) for x in c.engage) for c in watch.commands}
+    applied = [cs for cs in watch.clutch_states if cs.command_sequence in by_seq]
+    assert [by_seq[cs.command_sequence] for cs in applied[-4:]] == [tuple(bool(x) for x in cs.engaged) for cs in applied[-4:]]
+    trigger_times = [c.trigger_board_time_us for c in caused]
+    assert trigger_times == sorted(trigger_times)
+    # Board sequence numbers of the four switch events, consecutive.
+    assert [c.trigger_sequence - caused[0].trigger_sequence for c in caused] == [0, 1, 2, 3]
+
+    # The inner foot lands while the machine waits for the inner knee: a bent-knee landing.
+    watch.switch(INNER_FOOT)
+    watch.until(lambda: watch.state.falls == 1, "a fall counted")
+    assert watch.state.fsm_state == FALLEN and "BENT_KNEE_LANDING" in watch.state.last_fault
+    watch.wait_clutches(SAFE, "after the fall")
+    assert not watch.call("arm").success  # latched until reset
+    assert watch.call("reset").success
+    watch.until(lambda: not watch.state.armed and watch.state.faults == 0, "reset: disarmed, counters cleared")
+    assert watch.call("arm").success
+    watch.wait_clutches(START_CLUTCHES, "armed again")
+
+    watch.until(lambda: watch.status("latency") is not None and status_values(watch.status("latency"))["count"] == "5",
+                "diagnostics with five latencies")
+    lat = status_values(watch.status("latency"))
+    assert 0 < float(lat["median_s"]) <= float(lat["p99_s"]) < 1.0
+    assert status_values(watch.status("board link"))["link_up"] == "True"
+    controller.stop_and_check()
+    emulator.stop_and_check()
+
+
+def test_sim_board(processes, ros_client) -> None:
+    """Board sim: the controller subscribes the switches and publishes the clutch state itself;
+    board times and sequence numbers reach the commands unchanged; a bounce is filtered."""
+    watch = Watch(ros_client)
+    controller = start_controller(processes, "-p", "board:=sim", "-p", "debounce:=0.01")
+    watch.wait_clutches(START_CLUTCHES, "armed at start (transient local clutch state)")
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "link up (a switch publisher exists)")
+    seen = watch.stride(STRIDE)
+    assert seen == thesis_clutches(STRIDE)
+    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 4, "four caused commands")
+    caused = [c for c in watch.commands if c.trigger_board_time_us > 0]
+    assert [c.trigger_board_time_us for c in caused] == [1_000_000 + i * 250_000 for i in range(1, 5)]
+    assert [c.trigger_sequence for c in caused] == [1, 2, 3, 4]
+    # The inner knee closes, then bounces 2 ms (board time) later: inside the 10 ms window.
+    t = 1_000_000 + 5 * 250_000
+    watch.switch(INNER_KNEE, True, t)
+    watch.wait_clutches(SAFE, "after the inner kneestrike")
+    watch.switch(INNER_KNEE, False, t + 1000)
+    watch.switch(INNER_KNEE, True, t + 2000)
+    watch.until(lambda: watch.state.bounces_filtered == 1, "the bounce counted")
+    s = watch.state
+    assert (s.board, s.switch_events, s.faults, s.steps, s.fsm_state) == ("sim", 5, 0, 2, INNER_FOOT)
+    controller.stop_and_check()
+
+
+def test_bad_parameters_refused(processes, ros_client) -> None:
+    """Bad values are refused with the reason and the node keeps publishing; a good one is applied;
+    a bad start-up value stops the node with exit code 2, naming the parameter."""
+    watch = Watch(ros_client)
+    controller = start_controller(processes, "-p", "board:=sim")
+    watch.until(lambda: watch.state is not None, "the first state")
+    for name, value, words in (("debounce", -1.0, "debounce"), ("board", "usb", "board"),
+                               ("start_state", 7, "start_state"), ("debounce", "fast", "debounce")):
+        result = watch.set_parameter(name, value)
+        assert not result.successful, (name, value)
+        assert words in result.reason or "read-only" in result.reason or "type" in result.reason.lower(), result.reason
+    assert watch.set_parameter("debounce", 0.02).successful
+    n = len(watch.states)
+    ros_client.spin_for(1.0)
+    assert len(watch.states) - n >= 4, "the node stopped publishing its state at 10 Hz"
+    assert controller.running()
+    controller.stop_and_check()
+
+    bad = processes.start("bad", "kw_controller_node", "--ros-args", "-p", "board:=usb")
+    bad.process.wait(TIMEOUT)
+    assert bad.process.returncode == 2
+    assert "board" in bad.log() and "usb" in bad.log()
+
+
+def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path) -> None:
+    """The emulator is killed: the controller reports the link down, holds the safe state and says so
+    in /diagnostics; a new emulator on the same port link brings the link back, and after reset and
+    arm the walk goes on."""
+    watch = Watch(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
+    controller = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the link up")
+    watch.wait_clutches(START_CLUTCHES, "armed at start")
+
+    crashed_files.update(kill(emulator))
+    watch.until(lambda: not watch.state.link_up, "the link reported down")
+    s = watch.state
+    assert s.fsm_state == FALLEN and tuple(s.clutch_engaged) == SAFE and "LINK_LOST" in s.last_fault
+    assert s.faults == 1 and s.falls == 0
+    watch.until(lambda: watch.status("board link") is not None
+                and status_values(watch.status("board link"))["link_up"] == "False", "diagnostics: link down")
+    assert watch.status("board link").level == b"\x02"  # ERROR
+    assert watch.status("state machine").level == b"\x02"
+    assert controller.running()
+
+    n_states = len(watch.clutch_states)
+    emulator2, _ = start_emulator(processes, "emulator2", "serial", tmp_path)
+    watch.until(lambda: watch.state.link_up, "the link back up with the new emulator")
+    watch.until(lambda: len(watch.clutch_states) > n_states and watch.clutches() == SAFE, "the new board in the safe state")
+    assert watch.state.fsm_state == FALLEN  # still latched: an operator resets
+    assert watch.call("reset").success and watch.call("arm").success
+    watch.wait_clutches(START_CLUTCHES, "armed again")
+    assert watch.stride(STRIDE[:2]) == thesis_clutches(STRIDE[:2])
+    controller.stop_and_check()
+    emulator2.stop_and_check()
