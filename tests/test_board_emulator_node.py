@@ -1,0 +1,116 @@
+"""kw_board_emulator in its own process, driven over ROS by the test and over its pty by the core's
+real serial adapter (kw_controller_node.boards.serial_board) in the test process."""
+from __future__ import annotations
+
+import os
+import queue
+import subprocess
+import time
+
+from harness import wait_until
+from test_controller_node import TIMEOUT, Watch
+
+from kw_controller_node.boards.base import AckReceived, LinkChanged, SwitchReceived
+from kw_controller_node.boards.serial_board import SerialBoard
+from kw_controller_node.signals import ClutchCommand, Switch
+
+
+def drain(events: "queue.Queue", kind: type, n: int, timeout: float = TIMEOUT) -> list:
+    """The next ``n`` adapter events of type ``kind`` (others skipped)."""
+    out = []
+    deadline = time.monotonic() + timeout
+    while len(out) < n:
+        try:
+            ev = events.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
+            raise AssertionError(f"got {len(out)} of {n} {kind.__name__} events in {timeout} s") from None
+        if isinstance(ev, kind):
+            out.append(ev)
+    return out
+
+
+def set_emulator_parameter(watch: Watch, name: str, value):
+    """Set one parameter of kw_board_emulator; return the SetParametersResult."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = watch.client.node.create_client(SetParameters, "/kw_board_emulator/set_parameters")
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+    return watch.client.call(client, req).results[0]
+
+
+def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
+    """Switch events in over ROS come out as board frames; commands in over the pty come out as
+    clutch states; fault parameters apply at run time, bad ones are refused; SIGINT exits 0 and
+    removes the port link."""
+    watch = Watch(ros_client)
+    port = str(tmp_path / "ttyKW")
+    emu = processes.start("emulator", "kw_board_emulator", "--ros-args", "-p", f"port_link:={port}")
+    wait_until(lambda: os.path.islink(port) or not emu.running(), TIMEOUT, f"the link {port}")
+    assert os.readlink(port).startswith("/dev/pts/")
+    watch.wait_clutches((True, True), "the board's initial state (safe, transient local)")
+    assert watch.clutch_states[-1].command_sequence == 0
+
+    events: "queue.Queue" = queue.Queue()
+    with SerialBoard(port, events.put) as adapter:
+        assert adapter.wait_link(TIMEOUT), adapter.stats.last_error
+        watch.until(lambda: watch.switch_pub.get_subscription_count() > 0, "the emulator's switch subscription")
+        for sw in (Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT):
+            watch.switch(int(sw), True)
+        watch.switch(9, True)  # no such switch: dropped by the emulator with a warning
+        got = drain(events, SwitchReceived, 4)
+        assert [int(e.event.switch) for e in got] == [0, 1, 2, 3]
+        assert all(e.event.closed for e in got)
+        assert [e.event.seq - got[0].event.seq for e in got] == [0, 1, 2, 3]
+        times = [e.board_us for e in got]
+        assert times == sorted(times) and times[-1] - times[0] < 10_000_000
+        assert adapter.stats.switch_events_lost == 0
+
+        n = len(watch.clutch_states)
+        seq = adapter.send_clutch_command(ClutchCommand(inner=False, outer=True))
+        assert seq is not None
+        watch.until(lambda: len(watch.clutch_states) > n, "the command applied")
+        assert watch.clutches() == (False, True) and watch.clutch_states[-1].command_sequence == seq
+        ack = drain(events, AckReceived, 1)[0]
+        assert ack.ack.acked_seq == seq and ack.ack.clutches == ClutchCommand(False, True)
+
+        # Bad fault values are refused with the reason; a good clutch delay shows in the ack time.
+        for name, value in (("loss", 2.0), ("clutch_delay", -0.1), ("link", "can")):
+            result = set_emulator_parameter(watch, name, value)
+            assert not result.successful and result.reason, (name, value)
+        assert set_emulator_parameter(watch, "clutch_delay", 0.3).successful
+        seq = adapter.send_clutch_command(ClutchCommand(inner=True, outer=False))
+        ack = drain(events, AckReceived, 1)[0]
+        assert ack.ack.acked_seq == seq and 0.3 <= ack.rtt_s < 0.3 + 5.0
+        watch.until(lambda: watch.clutches() == (True, False), "the delayed command applied")
+
+        # Every board frame corrupted: the adapter counts bad frames and loses the link; then back.
+        bad_before = adapter.stats.bad_frames
+        assert set_emulator_parameter(watch, "corruption", 1.0).successful
+        drain(events, LinkChanged, 1)
+        assert not adapter.link_up and adapter.stats.bad_frames > bad_before
+        assert set_emulator_parameter(watch, "corruption", 0.0).successful
+        assert adapter.wait_link(TIMEOUT)
+    # The host is gone: the board engages both clutches by itself.
+    watch.wait_clutches((True, True), "the board's own safe state after the host stopped")
+    emu.stop_and_check()
+    assert not os.path.lexists(port), "the port link outlived the emulator"
+
+
+def test_emulator_prints_its_port_first(ros_env, shm_guard) -> None:
+    """The first line on stdout is the port path; a refused start-up parameter exits 2 naming it."""
+    proc = subprocess.Popen(["kw_board_emulator"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        first = proc.stdout.readline().strip()
+        assert first.startswith("/dev/pts/") and os.path.exists(first), first
+    finally:
+        proc.send_signal(subprocess.signal.SIGINT)
+        out, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 0, err
+    assert out.strip() == "", f"more on stdout after the port: {out!r}"
+
+    bad = subprocess.run(["kw_board_emulator", "--ros-args", "-p", "link:=usb"], env=ros_env,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "link" in bad.stderr and "usb" in bad.stderr, bad.stderr
