@@ -391,12 +391,14 @@ def relative_error(estimate: np.ndarray, truth: np.ndarray) -> float:
 
 
 def swing_samples(kin: "PlanarKinematics", margin: float = 0.02, phases: Sequence[int] | None = None,
-                  min_frames: int = 5) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+                  min_frames: int = 5, interval: tuple[float, float] | None = None,
+                  ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(q, dq, ddq) of the chosen swing phases of a trial, ``margin`` seconds trimmed at both ends.
 
     The trim keeps out the frames next to the collisions, where the finite differences and the
     filter mix the two sides of a velocity jump. ``phases``: indices into
-    ``kin.swing_phases(min_frames)``; default all.
+    ``kin.swing_phases(min_frames)``; default all. ``interval``: (t0, t1) in the trial's time
+    (``kin.time``); only the frames inside it are kept.
     """
     swings = kin.swing_phases(min_frames)
     chosen = swings if phases is None else [swings[i] for i in phases]
@@ -404,6 +406,11 @@ def swing_samples(kin: "PlanarKinematics", margin: float = 0.02, phases: Sequenc
     out = []
     for ph in chosen:
         a, b = ph.start + m, ph.stop - m
+        if interval is not None:
+            inside = np.flatnonzero((kin.time[a:b] >= interval[0]) & (kin.time[a:b] <= interval[1]))
+            if inside.size == 0:
+                continue
+            a, b = a + int(inside[0]), a + int(inside[-1]) + 1
         if b - a >= 1:
             out.append((kin.model_q[a:b], kin.model_dq[a:b], kin.model_ddq[a:b]))
     return out

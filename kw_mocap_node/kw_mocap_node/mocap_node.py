@@ -1,0 +1,351 @@
+"""``kw_mocap_node``: replays Vicon CSV exports on ``/mocap/planar`` and ``/mocap/joint_states``,
+and estimates the walker's parameters over the replayed data (``/mocap/estimate``).
+
+Parameters (validated when set; a refused value keeps the old one and says why):
+
+- ``file`` (string): a Vicon CSV export to replay; empty: none.
+- ``watch_folder`` (string): a folder; every new ``*.csv`` that appears in it is replayed, in
+  the order of appearance (modification time, then name), after the current file.
+- ``rate_factor`` (double >= 0): 1.0 the recorded rate, k: k times faster, 0: as fast as possible.
+- ``skeleton_map`` (string): a skeleton-map YAML; empty: the default (synthetic) marker layout.
+- ``cutoff`` (double >= 0, Hz): low-pass cutoff of the derivatives; 0: unfiltered. Default 10.
+- ``loop`` (bool): start the file again at its end.
+
+Every frame of a pass is published exactly once, in order, on both topics (QoS: reliable,
+keep last 1000, see docs/architecture.md); ``header.stamp`` is the pass's start plus the frame's
+time. At the end of a pass the node logs the count of frames and the gaps. A file that cannot
+be read or projected is logged with the reason (file, line, column, what was expected) and
+skipped; the node keeps running. The service works on the last file loaded; its interval is
+given in the capture time of the published stamps.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
+from kw_mocap_node.estimation import (
+    THESIS_FIXED_B1,
+    THESIS_FIXED_MS,
+    estimate_bounded,
+    estimate_llse,
+    estimate_weak,
+    swing_samples,
+)
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
+from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, default_skeleton_map, load_skeleton_map, project
+from kw_mocap_node.vicon.reader import ViconFormatError, read_vicon_csv
+
+NODE_NAME = "kw_mocap_node"
+FRAME_ID = "mocap_sagittal"
+STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+TICK_S = 0.002
+"""Replay timer period; each tick publishes the frames that are due."""
+BATCH = 50
+"""At most this many frames per tick when replaying as fast as possible (keeps the service responsive)."""
+WATCH_S = 0.25
+"""Watch-folder poll period."""
+METHODS = ("llse", "bounded", "weak")
+
+
+@dataclass
+class Trial:
+    """A loaded export: its kinematics and the lines of its gap report."""
+
+    path: str
+    kin: PlanarKinematics
+    gaps: list[str]
+
+
+def load_trial(path: str, smap: SkeletonMap, cutoff: float | None) -> Trial:
+    """Read, project and differentiate one export (raises ViconFormatError, SkeletonMapError, ValueError, OSError)."""
+    vf = read_vicon_csv(path)
+    kin = planar_kinematics(project(vf, smap), cutoff=cutoff)
+    lines = []
+    for title, reports in vf.gap_summary().items():
+        for name, g in reports.items():
+            runs = ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in g.runs[:8])
+            more = f" (+{len(g.runs) - 8} more)" if len(g.runs) > 8 else ""
+            lines.append(f"{title} {name}: {g.missing} of {g.total} frames missing, frames {runs}{more}")
+    return Trial(path, kin, lines)
+
+
+def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+
+
+class MocapNode(Node):
+    """Replay of Vicon exports and the estimation service (see the module docstring)."""
+
+    def __init__(self) -> None:
+        """Declare the parameters, publishers, service and timers; load ``file`` if given."""
+        super().__init__(NODE_NAME)
+        from kw_msgs.msg import PlanarKinematics as PlanarMsg
+        from kw_msgs.srv import EstimateParameters
+        from sensor_msgs.msg import JointState
+
+        self._PlanarMsg, self._JointState = PlanarMsg, JointState
+        self.declare_parameter("file", "", ParameterDescriptor(description="Vicon CSV export to replay (empty: none)"))
+        self.declare_parameter("watch_folder", "", ParameterDescriptor(
+            description="folder whose new *.csv exports are replayed in order of appearance (empty: none)"))
+        self.declare_parameter("rate_factor", 1.0, ParameterDescriptor(
+            description="1: recorded rate, k: k times faster, 0: as fast as possible",
+            floating_point_range=_float_range(0.0, 1e6)))
+        self.declare_parameter("skeleton_map", "", ParameterDescriptor(
+            description="skeleton map YAML (empty: the default marker layout)"))
+        self.declare_parameter("cutoff", DEFAULT_CUTOFF_HZ, ParameterDescriptor(
+            description="low-pass cutoff of the derivatives, Hz (0: none)", floating_point_range=_float_range(0.0, 1e6)))
+        self.declare_parameter("loop", False, ParameterDescriptor(description="start the file again at its end"))
+        self.add_on_set_parameters_callback(self._validate)
+
+        self._smap = self._load_map(self.get_parameter("skeleton_map").value)
+        self._pub_planar = self.create_publisher(PlanarMsg, "/mocap/planar", STREAM_QOS)
+        self._pub_joints = self.create_publisher(JointState, "/mocap/joint_states", STREAM_QOS)
+        self.create_service(EstimateParameters, "/mocap/estimate", self._on_estimate)
+
+        self._trial: Optional[Trial] = None   # the file being (or last) replayed
+        self._playing = False
+        self._queue: list[str] = []           # files waiting to be replayed
+        self._next = 0                        # next frame of the current pass
+        self._start_wall = 0.0                # monotonic time of the pass's first frame
+        self._start_stamp = 0                 # node clock (ns) at the pass's start
+        self._published = 0
+        self._seen: dict[str, tuple[int, int]] = {}   # watch folder: file -> (size, mtime_ns) once taken
+        self._pending: dict[str, tuple[int, int]] = {}  # watch folder: size/mtime at the last poll
+        self._timer = self.create_timer(TICK_S, self._tick)
+        self._watch_timer = self.create_timer(WATCH_S, self._poll_folder)
+        if self.get_parameter("file").value:
+            self._queue.append(self.get_parameter("file").value)
+        self.add_post_set_parameters_callback(self._applied)
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def _load_map(self, path: str) -> SkeletonMap:
+        return load_skeleton_map(path) if path else default_skeleton_map()
+
+    def _validate(self, params: Sequence[Parameter]) -> SetParametersResult:
+        """Refuse a bad value with the reason (the old value stays)."""
+        for p in params:
+            v = p.value
+            reason = None
+            if p.name in ("rate_factor", "cutoff"):
+                if not isinstance(v, float) or not math.isfinite(v) or v < 0:
+                    reason = f"parameter {p.name}: expected a finite number >= 0, got {v!r}"
+            elif p.name == "file" and v and not os.path.isfile(v):
+                reason = f"parameter file: {v!r} is not a readable file"
+            elif p.name == "watch_folder" and v and not os.path.isdir(v):
+                reason = f"parameter watch_folder: {v!r} is not a folder"
+            elif p.name == "skeleton_map" and v:
+                try:
+                    load_skeleton_map(v)
+                except (SkeletonMapError, OSError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+                    reason = f"parameter skeleton_map: {exc}"
+            if reason:
+                self.get_logger().warning(f"refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params: Sequence[Parameter]) -> None:
+        for p in params:
+            if p.name == "skeleton_map":
+                self._smap = self._load_map(p.value)
+            elif p.name == "file" and p.value:
+                self._queue.insert(0, p.value)
+                self._playing = False  # stop the current pass, start the new file
+            elif p.name == "rate_factor" and self._playing:
+                self._restart_clock()
+
+    # --- replay -------------------------------------------------------------------------------
+
+    def _restart_clock(self) -> None:
+        """Keep the published stamps, pace the remaining frames from now at the new factor."""
+        kin = self._trial.kin
+        k = self.get_parameter("rate_factor").value
+        t_next = float(kin.time[min(self._next, len(kin) - 1)] - kin.time[0])
+        self._start_wall = time.monotonic() - (t_next / k if k > 0 else 0.0)
+
+    def _begin(self, path: str) -> None:
+        cutoff = self.get_parameter("cutoff").value or None
+        try:
+            trial = load_trial(path, self._smap, cutoff)
+        except (ViconFormatError, SkeletonMapError, ValueError, OSError, KeyError) as exc:
+            self.get_logger().error(f"cannot replay {path}: {exc}")
+            return
+        if len(trial.kin) == 0:
+            self.get_logger().error(f"cannot replay {path}: no frames")
+            return
+        self._trial = trial
+        self._playing = True
+        self._start_pass()
+        self.get_logger().info(
+            f"replaying {path}: {len(trial.kin)} frames at {trial.kin.rate:g} Hz, plane rotation "
+            f"{trial.kin.plane_rotation:.4f} rad, {len(trial.kin.events)} events")
+
+    def _start_pass(self) -> None:
+        self._next = 0
+        self._published = 0
+        self._start_wall = time.monotonic()
+        self._start_stamp = self.get_clock().now().nanoseconds
+
+    def _tick(self) -> None:
+        if not self._playing:
+            if self._queue:
+                self._begin(self._queue.pop(0))
+            return
+        kin = self._trial.kin
+        k = self.get_parameter("rate_factor").value
+        n = len(kin)
+        if k > 0:
+            elapsed = (time.monotonic() - self._start_wall) * k
+            due = int(np.searchsorted(kin.time - kin.time[0], elapsed, side="right"))
+        else:
+            due = self._next + BATCH
+        stop = min(due, n)
+        for i in range(self._next, stop):
+            self._publish(i)
+        self._next = max(self._next, stop)
+        if self._next >= n:
+            self._finish()
+
+    def _publish(self, i: int) -> None:
+        kin = self._trial.kin
+        stamp_ns = self._start_stamp + int(round((kin.time[i] - kin.time[0]) * 1e9))
+        msg = self._PlanarMsg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.header.frame_id = FRAME_ID
+        msg.frame_index = int(kin.frame[i])
+        msg.source = self._trial.path
+        msg.q = kin.q[i].astype(float)
+        msg.dq = kin.dq[i].astype(float)
+        msg.ddq = kin.ddq[i].astype(float)
+        msg.plane_rotation = float(kin.plane_rotation)
+        js = self._JointState()
+        js.header = msg.header
+        js.name = list(JOINT_NAMES)
+        stance = LegPair(int(kin.stance[i]))
+        js.position = [float(x) for x in joint_positions(kin.model_q[i], stance)]
+        js.velocity = [float(x) for x in joint_velocities(kin.model_dq[i], stance)]
+        self._pub_planar.publish(msg)
+        self._pub_joints.publish(js)
+        self._published += 1
+
+    def _finish(self) -> None:
+        trial = self._trial
+        kin = trial.kin
+        nan_frames = int(np.isnan(kin.q[:, :4]).any(axis=1).sum())
+        gaps = "; ".join(trial.gaps) if trial.gaps else "none"
+        self.get_logger().info(
+            f"finished {trial.path}: {self._published} frames published (frames {int(kin.frame[0])}-{int(kin.frame[-1])}), "
+            f"{nan_frames} frames with a link missing; gaps: {gaps}")
+        if self.get_parameter("loop").value and not self._queue:
+            self._start_pass()
+        else:
+            self._playing = False  # the file stays loaded for the service
+
+    # --- watch folder -------------------------------------------------------------------------
+
+    def _poll_folder(self) -> None:
+        folder = self.get_parameter("watch_folder").value
+        if not folder:
+            return
+        try:
+            entries = [(e.stat().st_mtime_ns, e.name, e.path, e.stat().st_size) for e in os.scandir(folder)
+                       if e.is_file() and e.name.lower().endswith(".csv")]
+        except OSError as exc:
+            self.get_logger().error(f"watch_folder {folder}: {exc}")
+            return
+        for mtime, _name, path, size in sorted(entries):
+            sig = (size, mtime)
+            if self._seen.get(path) == sig:
+                continue
+            # Take a file once it stopped changing between two polls (the writer is done).
+            if self._pending.get(path) == sig:
+                self._seen[path] = sig
+                del self._pending[path]
+                self._queue.append(path)
+            else:
+                self._pending[path] = sig
+
+    # --- service ------------------------------------------------------------------------------
+
+    def _on_estimate(self, request: Any, response: Any) -> Any:
+        trial = self._trial
+        response.success = False
+        if trial is None:
+            response.message = "no export loaded yet"
+            return response
+        method = request.method or "llse"
+        if method not in METHODS:
+            response.message = f"method: expected one of {', '.join(METHODS)}, got {method!r}"
+            return response
+        ms = request.fixed_ms or THESIS_FIXED_MS
+        b1 = request.fixed_b1 or THESIS_FIXED_B1
+        kin = trial.kin
+        t0 = kin.time[0]
+
+        def to_trial_time(stamp: Any, default: float) -> float:
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            return default if ns == 0 else t0 + (ns - self._start_stamp) * 1e-9
+
+        interval = (to_trial_time(request.start, -math.inf), to_trial_time(request.end, math.inf))
+        try:
+            samples = swing_samples(kin, margin=0.02, interval=interval)
+            if not samples:
+                raise ValueError(f"no swing phase inside the interval {interval[0] - t0:.3f}..{interval[1] - t0:.3f} s of {trial.path}")
+            if method == "llse":
+                est = estimate_llse(samples, ms=ms, b1=b1)
+            elif method == "bounded":
+                est = estimate_bounded(samples, ms=ms, b1=b1)
+            else:
+                est = estimate_weak(samples, kin.rate, ms=ms, b1=b1)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            response.message = f"estimation failed: {exc}"
+            return response
+        response.success = True
+        response.message = f"{trial.path}: " + est.summary()
+        response.parameter_names = list(est.names)
+        response.parameters = [float(x) for x in est.parameters]
+        response.residual = float(est.residual)
+        response.condition_number = float(est.condition_number) if math.isfinite(est.condition_number) else float("inf")
+        response.singular_values = [float(x) for x in est.singular_values]
+        response.samples = int(est.samples)
+        return response
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run the node until SIGINT or external shutdown (exit 0); a bad start-up parameter exits 2."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MocapNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (SkeletonMapError, OSError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
