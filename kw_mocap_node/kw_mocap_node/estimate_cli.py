@@ -1,6 +1,6 @@
 """``kw_estimate``: estimate the walker's parameters from a Vicon export, or write a synthetic one.
 
-    kw_estimate estimate TRIAL.csv [--map MAP.yaml] [--method llse|bounded] [--ms 0.1] [--b1 0.25]
+    kw_estimate estimate TRIAL.csv [--map MAP.yaml] [--method llse|bounded|weak] [--ms 0.1] [--b1 0.25]
                 [--cutoff 10] [--margin 0.02] [--phases 0,1] [--slope 0.0504] [--compare PNG]
     kw_estimate synth OUT.csv [--rate 100] [--duration 3] [--noise 0] [--gap-rate 0] [--seed 0]
 
@@ -18,6 +18,7 @@ from kw_mocap_node.estimation import (
     compare_swing,
     estimate_bounded,
     estimate_llse,
+    estimate_weak,
     swing_samples,
 )
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, kinematics_from_file
@@ -32,7 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("estimate", help="estimate parameters from the swing phases of a trial")
     e.add_argument("csv")
     e.add_argument("--map", help="skeleton map YAML (default: the synthetic marker layout)")
-    e.add_argument("--method", choices=("llse", "bounded"), default="llse")
+    e.add_argument("--method", choices=("llse", "bounded", "weak"), default="llse",
+                   help="llse: the thesis's Eq. 4.4; bounded: physical parameters; weak: weak form, robust to noise")
     e.add_argument("--ms", type=float, default=THESIS_FIXED_MS, help="fixed shank mass, kg")
     e.add_argument("--b1", type=float, default=THESIS_FIXED_B1, help="fixed b1, m")
     e.add_argument("--g", type=float, default=9.81)
@@ -75,8 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if bad:
                 raise ValueError(f"--phases: {bad} out of range; the trial has {n} swing phases")
         samples = swing_samples(kin, margin=args.margin, phases=phases)
-        fit = estimate_llse if args.method == "llse" else estimate_bounded
-        est = fit(samples, ms=args.ms, b1=args.b1, g=args.g)
+        if args.method == "weak":
+            est = estimate_weak(samples, kin.rate, ms=args.ms, b1=args.b1, g=args.g)
+        else:
+            fit = estimate_llse if args.method == "llse" else estimate_bounded
+            est = fit(samples, ms=args.ms, b1=args.b1, g=args.g)
         print(f"{args.csv}: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.swing_phases())} swing phases, {len(kin.events)} events")
         print(est.summary())
         if args.compare:

@@ -127,10 +127,11 @@ def weak_form_rows(q: np.ndarray, rate: float, width: float = 0.2, stride: float
     For each window [t0, t0 + width] and test function phi(s) = sin(pi s)^power (s from 0 to
     1 over the window; phi and its first power-1 derivatives vanish at both ends), the row
     block is the integral of phi W dt = integral of (phi R - phi' P) dt (by parts), which needs
-    only q and dq: dq is taken by second-order central differences of ``q`` (n, 3) at ``rate``
-    (Hz); the windows smooth the noise. Windows start every ``stride`` seconds (default width/4).
-    Returns (windows, 3, 9); zero windows if the phase is shorter than ``width``. With power 4
-    the trapezoidal integration error is O(h^4).
+    only q and dq: dq is taken by fourth-order central differences of ``q`` (n, 3) at ``rate``
+    (Hz) (second-order one-sided at the two frames of each end); the windows smooth the noise.
+    Windows start every ``stride`` seconds (default width/4). Returns (windows, 3, 9); zero
+    windows if the phase is shorter than ``width``. With power 4 the trapezoidal integration
+    error is O(h^4), like the differences'.
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = q.shape[0]
@@ -139,6 +140,8 @@ def weak_form_rows(q: np.ndarray, rate: float, width: float = 0.2, stride: float
         return np.empty((0, 3, 9))
     dt = 1.0 / rate
     dq = np.gradient(q, dt, axis=0, edge_order=2)
+    # Fourth-order central differences inside, so that the rows are O(h^4) like the quadrature.
+    dq[2:-2] = (q[:-4] - 8.0 * q[1:-3] + 8.0 * q[3:-1] - q[4:]) / (12.0 * dt)
     fP, fR = _weak_functions()
     P, R = fP(q, dq), fR(q, dq)
     s = np.linspace(0.0, 1.0, m)

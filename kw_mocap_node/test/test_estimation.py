@@ -104,9 +104,58 @@ def test_cli_synth_estimate_and_bad_file(tmp_path: Path, capsys: pytest.CaptureF
                             "--method", "bounded", "--compare", str(png)])
     text = capsys.readouterr().out
     assert rc == 0 and "method bounded" in text and png.exists()
+    assert estimate_cli.main(["estimate", str(out), "--method", "weak", "--ms", str(P.ms), "--b1", str(P.b1)]) == 0
+    assert "method weak" in capsys.readouterr().out
     bad = tmp_path / "bad.csv"
     bad.write_text("Trajectories\n100\n,,S:A,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n1,0,1,2,oops\n")
     assert estimate_cli.main(["estimate", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "line 6, column 5" in err and "oops" in err
     assert estimate_cli.main(["estimate", str(out), "--phases", "7"]) == 2
+
+
+def test_weak_form_is_the_integrated_regressor(walk) -> None:
+    """The weak-form rows equal the regressor integrated against the test function (by parts),
+    vanish on the true parameter vector, and converge as O(h^4) with the rate."""
+    from kw_mocap_node.estimation import regressor, weak_form_rows
+
+    fine = simulate_walk(P, duration=0.3, rate=2000.0)
+    assert fine.unlocked.all()
+    rows = weak_form_rows(fine.q, 2000.0, width=0.2, stride=0.05)
+    # Reference: integral of phi(t) W(q, dq, ddq) dt with the simulation's exact derivatives.
+    m = int(round(0.2 * 2000.0)) + 1
+    phi = np.sin(np.pi * np.linspace(0, 1, m)) ** 4
+    W = regressor(fine.q, fine.dq, fine.ddq).reshape(-1, 3, 9)
+    ref = np.array([np.tensordot(phi, W[a:a + m], 1) / 2000.0 for a in range(0, fine.q.shape[0] - m + 1, 100)])
+    # dq by fourth-order central differences.
+    np.testing.assert_allclose(rows, ref, atol=3e-5 * np.abs(ref).max())
+    a = parameter_vector(P)
+    err = {}
+    for rate in (100.0, 200.0):
+        w = simulate_walk(P, duration=0.3, rate=rate)
+        err[rate] = np.abs(weak_form_rows(w.q, rate, width=0.2) @ a).max()
+    assert err[100.0] / err[200.0] > 10  # O(h^4): 16
+    assert weak_form_rows(fine.q[:10], 2000.0, width=0.2).shape == (0, 3, 9)
+
+
+def test_weak_estimate_grows_smoothly_with_noise_where_llse_collapses(tmp_path: Path) -> None:
+    """200 Hz CSV pipeline: the weak-form fit stays within a few per cent up to 0.1 mm of marker
+    noise and degrades gradually to 1 mm; the thesis's LLSE is already off by more than half at 0.1 mm."""
+    from kw_mocap_node.estimation import estimate_weak
+
+    truth = parameter_vector(P)
+    errs, llse = [], []
+    for noise in (0.0, 1e-4, 5e-4, 1e-3):
+        path = tmp_path / f"n{noise}.csv"
+        write_synthetic_csv(path, rate=200.0, duration=3.0, noise=noise, seed=2)
+        kin = kinematics_from_file(str(path), cutoff=None)
+        s = swing_samples(kin, margin=0.02)
+        est = estimate_weak(s, kin.rate, ms=P.ms, b1=P.b1, g=P.g)
+        assert est.method == "weak" and (est.parameters > 0).all()
+        errs.append(relative_error(est.a, truth))
+        llse.append(relative_error(estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, truth))
+    assert errs[0] < 0.005 and errs[1] < 0.02
+    assert errs[1] < errs[2] < errs[3] < 0.6
+    assert llse[1] > 0.5
+    with pytest.raises(ValueError, match="window"):
+        estimate_weak([(kin.model_q[:5], None, None)], kin.rate)
