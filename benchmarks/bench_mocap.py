@@ -13,7 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kw_mocap_node.estimation import estimate_llse, parameter_vector, relative_error, swing_samples
+from kw_mocap_node.estimation import (
+    estimate_bounded,
+    estimate_llse,
+    estimate_weak,
+    parameter_vector,
+    relative_error,
+    swing_samples,
+)
 from kw_mocap_node.kinematics import differentiate, kinematics_from_file, planar_kinematics
 from kw_mocap_node.planar import default_skeleton_map, project
 from kw_mocap_node.synthetic import corrupt, simulate_walk, walk_markers, write_markers, write_synthetic_csv
@@ -55,27 +62,39 @@ def throughput(folder: Path, frames: int, extra_markers: int) -> None:
     print(f"  derivatives of 5 links alone: {n / (time.perf_counter() - t6):.0f} frames/s")
 
 
-def table(folder: Path) -> None:
-    """Relative error of the LLSE parameter vector through the whole pipeline."""
+def table(folder: Path, seeds: int = 3) -> None:
+    """Relative error of the parameter vector a1..a9 through the whole pipeline, per method.
+
+    llse and bounded use the filtered derivatives (cutoff per row; trim max(20 ms, 0.5 / cutoff));
+    weak needs only the angles (no filter; 20 ms trimmed), so its rows have no cutoff.
+    """
     p = WalkerParams()
     a = parameter_vector(p)
     noises = (0.0, 1e-5, 1e-4, 5e-4, 1e-3)
-    settings = ((60.0, None), (60.0, 10.0), (100.0, None), (100.0, 10.0), (100.0, 20.0), (120.0, 10.0),
-                (200.0, None), (200.0, 20.0), (500.0, None), (500.0, 40.0))
-    print("| rate (Hz) | cutoff (Hz) | " + " | ".join(f"noise {n * 1e3:g} mm" for n in noises) + " |")
-    print("|---|---|" + "---|" * len(noises))
-    for rate, cutoff in settings:
+    settings = (("llse", 100.0, None), ("llse", 100.0, 10.0), ("llse", 100.0, 20.0), ("llse", 200.0, None),
+                ("llse", 200.0, 20.0), ("llse", 500.0, None), ("llse", 500.0, 40.0),
+                ("bounded", 100.0, None), ("bounded", 100.0, 20.0), ("bounded", 200.0, 20.0), ("bounded", 500.0, 40.0),
+                ("weak", 100.0, None), ("weak", 200.0, None), ("weak", 500.0, None))
+    print("| method | rate (Hz) | cutoff (Hz) | " + " | ".join(f"noise {n * 1e3:g} mm" for n in noises) + " |")
+    print("|---|---|---|" + "---|" * len(noises))
+    for method, rate, cutoff in settings:
         row = []
         for noise in noises:
             errs = []
-            for seed in range(3 if noise else 1):
+            for seed in range(seeds if noise else 1):
                 path = folder / "t.csv"
                 write_synthetic_csv(path, rate=rate, duration=3.0, noise=noise, seed=seed)
                 kin = kinematics_from_file(str(path), cutoff=cutoff)
                 s = swing_samples(kin, margin=0.02 if cutoff is None else max(0.02, 0.5 / cutoff))
-                errs.append(relative_error(estimate_llse(s, ms=p.ms, b1=p.b1, g=p.g).a, a))
+                if method == "llse":
+                    est = estimate_llse(s, ms=p.ms, b1=p.b1, g=p.g)
+                elif method == "bounded":
+                    est = estimate_bounded(s, ms=p.ms, b1=p.b1, g=p.g)
+                else:
+                    est = estimate_weak(s, kin.rate, ms=p.ms, b1=p.b1, g=p.g)
+                errs.append(relative_error(est.a, a))
             row.append(f"{np.mean(errs) * 100:.3g} %")
-        print(f"| {rate:g} | {'none' if cutoff is None else f'{cutoff:g}'} | " + " | ".join(row) + " |")
+        print(f"| {method} | {rate:g} | {'none' if cutoff is None else f'{cutoff:g}'} | " + " | ".join(row) + " |", flush=True)
 
 
 def main() -> None:
@@ -83,10 +102,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=100_000)
     ap.add_argument("--extra-markers", type=int, default=38, help="markers beyond the 12 of the layout (50 in all)")
     ap.add_argument("--table", action="store_true")
+    ap.add_argument("--table-only", action="store_true", help="the error table without the throughput run")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        throughput(Path(d), args.frames, args.extra_markers)
-        if args.table:
+        if not args.table_only:
+            throughput(Path(d), args.frames, args.extra_markers)
+        if args.table or args.table_only:
             table(Path(d))
 
 
