@@ -8,7 +8,8 @@ Parameters (validated when set; a refused value keeps the old one and says why):
   the order of appearance (modification time, then name), after the current file.
 - ``rate_factor`` (double >= 0): 1.0 the recorded rate, k: k times faster, 0: as fast as possible.
 - ``skeleton_map`` (string): a skeleton-map YAML; empty: the default (synthetic) marker layout.
-- ``cutoff`` (double >= 0, Hz): low-pass cutoff of the derivatives; 0: unfiltered. Default 10.
+- ``cutoff`` (double >= 0, Hz): low-pass cutoff of the derivatives of the files loaded from then on;
+  0: unfiltered. Default 10.
 - ``loop`` (bool): start the file again at its end.
 
 Every frame of a pass is published exactly once, in order, on both topics (QoS: reliable,
@@ -25,7 +26,6 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
