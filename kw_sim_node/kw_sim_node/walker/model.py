@@ -494,6 +494,13 @@ class Walker:
                 continue
             break
         if self.fallen and math.isfinite(t_end) and self._st[C.S_T] < t_end:
+            # Time moves on with the state frozen: a constant segment keeps sample() defined.
+            row = np.zeros(C.N_SEG)
+            row[C.G_T0], row[C.G_H], row[C.G_TEND] = self._st[C.S_T], t_end - self._st[C.S_T], t_end
+            row[C.G_FX], row[C.G_FY] = self._st[C.S_FX], self._st[C.S_FY]
+            row[C.G_STANCE], row[C.G_PHASE] = self._st[C.S_STANCE], D.FALLEN
+            row[C.G_Y0:C.G_Y0 + 6] = self._st[0:6]
+            spans.append(row[None, :])
             self._st[C.S_T] = t_end
         self._span = np.concatenate(spans) if spans else np.empty((0, C.N_SEG))
         return events

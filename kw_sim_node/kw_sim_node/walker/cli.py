@@ -1,0 +1,245 @@
+"""``kw_walker``: command-line tool for the kneed walker model.
+
+Subcommands are registered in :data:`SUBCOMMANDS` with :func:`subcommand`; every one gets the
+shared model options (``--params FILE``, ``--preset``, ``--model``, ``--integrator``,
+``--scuff``, ``--json``) from :func:`add_model_options`, and :func:`model_from_args` turns them
+into (WalkerParams, SimConfig). To add a subcommand, decorate a ``run(args) -> int`` with
+``@subcommand(name, help, configure)`` where ``configure(parser)`` adds its own options.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .params import MODELS, PRESETS, ParameterError, WalkerParams, load_params
+
+__all__ = ["main", "build_parser", "subcommand", "SUBCOMMANDS", "add_model_options", "model_from_args"]
+
+
+@dataclass(frozen=True)
+class Subcommand:
+    """A registered subcommand."""
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+SUBCOMMANDS: dict[str, Subcommand] = {}
+
+
+def subcommand(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None] = lambda p: None
+               ) -> Callable[[Callable[[argparse.Namespace], int]], Callable[[argparse.Namespace], int]]:
+    """Register ``run`` as subcommand ``name``."""
+    def deco(run: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+        SUBCOMMANDS[name] = Subcommand(name, help, configure, run)
+        return run
+    return deco
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    """The options every subcommand shares."""
+    g = p.add_argument_group("model")
+    g.add_argument("--params", type=Path, metavar="FILE", help="YAML file with exactly a1 b1 a2 b2 mH mt ms g slope")
+    g.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="named parameter set (default: 'default'; 'thesis' reproduces the printed numbers)")
+    g.add_argument("--model", choices=MODELS, default="kneed", help="kneed walker or its equivalent compass gait")
+    g.add_argument("--integrator", choices=("accurate", "thesis"), default="accurate",
+                   help="accurate: DOP853 with exact events; thesis: Euler 1e-3 s with step halving")
+    g.add_argument("--scuff", choices=("ignore", "fall"), default="ignore", help="foot-scuffing policy")
+    g.add_argument("--rtol", type=float, default=1e-11, help="relative tolerance of the accurate integrator")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+
+def model_from_args(args: argparse.Namespace):
+    """(WalkerParams, SimConfig) from the shared options; ParameterError/ValueError on bad input."""
+    from .model import SimConfig
+
+    if args.params is not None and args.preset is not None:
+        raise ParameterError("--params and --preset are exclusive")
+    if args.params is not None:
+        params = load_params(args.params, model=args.model)
+    else:
+        params = PRESETS[args.preset or "default"].validated(model=args.model, source=f"preset {args.preset or 'default'}")
+    config = SimConfig(model=args.model, integrator=args.integrator, scuff=args.scuff, rtol=args.rtol)
+    return params, config
+
+
+def _state_arg(text: str) -> dict[str, float]:
+    """A state as JSON {"q1",...,"dq3"} or as six comma-separated numbers."""
+    text = text.strip()
+    if text.startswith("{"):
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise argparse.ArgumentTypeError(f"--state: bad JSON at column {exc.colno}: {exc.msg}") from None
+        return data
+    parts = text.split(",")
+    if len(parts) != 6:
+        raise argparse.ArgumentTypeError("--state: expected JSON or six numbers q1,q2,q3,dq1,dq2,dq3")
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--state: not numbers: {text!r}") from None
+    return dict(zip(("q1", "q2", "q3", "dq1", "dq2", "dq3"), vals))
+
+
+def _complex_list(v: np.ndarray) -> list[dict[str, float]]:
+    return [{"re": float(z.real), "im": float(z.imag), "abs": float(abs(z))} for z in v]
+
+
+def _fmt_complex(v: np.ndarray) -> str:
+    return ", ".join(f"{z.real:+.4f}{z.imag:+.4f}i (|{abs(z):.4f}|)" for z in v)
+
+
+# ----------------------------------------------------------------------------- fixed-point
+
+def _configure_fixed_point(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--guess", type=float, nargs=3, metavar=("ALPHA", "DQ1", "DQ2"),
+                   help="initial guess (interleg angle, dq1, dq2); default: the printed fixed point")
+    p.add_argument("--method", choices=("newton", "lsq"), default="newton",
+                   help="newton: eigenvalues of the finite-difference Jacobian; lsq: also the thesis's "
+                        "25-run least-squares estimate")
+    p.add_argument("--runs", type=int, default=25, help="lsq: number of runs")
+    p.add_argument("--duration", type=float, default=10.0, help="lsq: seconds per run")
+    p.add_argument("--seed", type=int, default=0, help="lsq: seed of the perturbations")
+
+
+@subcommand("fixed-point", "find the period-one gait and its eigenvalues", _configure_fixed_point)
+def _run_fixed_point(args: argparse.Namespace) -> int:
+    from .analysis import fixed_point, lsq_eigenvalues, step_energy_balance
+
+    params, config = model_from_args(args)
+    fp = fixed_point(params, config, guess=None if args.guess is None else np.array(args.guess))
+    out = fp.as_dict()
+    out["energy_balance"] = step_energy_balance(params, config, fp.x)
+    if args.method == "lsq":
+        r = lsq_eigenvalues(params, config, fp, runs=args.runs, duration=args.duration, seed=args.seed)
+        out["lsq"] = {"runs": r.runs, "converged": r.converged, "samples": r.samples,
+                      "eigenvalues_per_step": _complex_list(r.eig_step),
+                      "eigenvalues_per_stride": _complex_list(r.eig_stride)}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    s = out["state"]
+    print(f"fixed point just after heel strike ({config.integrator} integrator, {config.model} model):")
+    print(f"  q1 = {s['q1']:.6f}  q2 = q3 = {s['q2']:.6f}  dq1 = {s['dq1']:.6f}  dq2 = dq3 = {s['dq2']:.6f}")
+    print(f"  interleg angle {fp.x[0]:.6f} rad, step length {fp.step_length:.6f} m, period {fp.period:.6f} s, "
+          f"knee strike at {fp.knee_time:.6f} s; Newton residual {fp.residual:.2e} in {fp.iterations} iterations")
+    print(f"  eigenvalues per step:   {_fmt_complex(fp.eig_step)}")
+    print(f"  eigenvalues per stride: {_fmt_complex(fp.eig_stride)}")
+    b = out["energy_balance"]
+    print(f"  collision losses {b['collision_loss']:.9f} J = potential energy released {b['potential_gain']:.9f} J "
+          f"(difference {b['imbalance']:.2e} J)")
+    if "lsq" in out:
+        print(f"  least squares ({out['lsq']['converged']}/{out['lsq']['runs']} runs converged):")
+        print(f"    per step:   {_fmt_complex(r.eig_step)}")
+        print(f"    per stride: {_fmt_complex(r.eig_stride)}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- simulate
+
+def _configure_simulate(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--steps", type=int, help="walk this many steps (heel strikes)")
+    g.add_argument("--time", type=float, help="simulate this many seconds")
+    p.add_argument("--state", type=_state_arg, help="initial state (JSON object or q1,q2,q3,dq1,dq2,dq3); "
+                                                    "default: the fixed point")
+    p.add_argument("--rate", type=float, default=200.0, help="trajectory sample rate, Hz")
+    p.add_argument("--out", type=Path, help="trajectory file (.csv or .npz)")
+
+
+@subcommand("simulate", "simulate from the fixed point or a given state", _configure_simulate)
+def _run_simulate(args: argparse.Namespace) -> int:
+    from .model import EventType, Walker, WalkerState
+
+    params, config = model_from_args(args)
+    state = None if args.state is None else WalkerState.from_mapping(args.state)
+    walker = Walker(params, config, state)
+    if args.rate <= 0:
+        raise ValueError("--rate must be > 0")
+    if args.steps is not None:
+        if args.steps < 1:
+            raise ValueError("--steps must be >= 1")
+        events = walker.run_steps(args.steps, t_max=1e4)
+    else:
+        t = 5.0 if args.time is None else args.time
+        if not (t > 0 and math.isfinite(t)):
+            raise ValueError("--time must be a positive number of seconds")
+        events = walker.advance(t)
+    t_end = walker.time
+    times = np.arange(0.0, t_end, 1.0 / args.rate)
+    s = walker.sample(times) if times.size else None
+    if args.out is not None and s is not None:
+        _write_trajectory(args.out, s)
+    heel = [e for e in events if e.type is EventType.HEEL_STRIKE]
+    summary = {"time": t_end, "steps": walker.step, "fallen": walker.fallen, "stance_foot": walker.stance_foot,
+               "final_state": WalkerState(tuple(walker.q), tuple(walker.dq)).as_dict(),
+               "events": [e.as_dict() for e in events]}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f"{walker.step} steps in {t_end:.6f} s, stance foot {walker.stance_foot:.4f} m down the slope"
+          + (", FELL" if walker.fallen else ""))
+    for e in events:
+        extra = f" ({e.reason.value})" if e.reason.value != "none" else ""
+        print(f"  {e.time:12.9f} s  {e.type.value:<12} pair {e.pair.name.lower():<5} step {e.step:3d}  "
+              f"energy lost {e.energy_lost:.6f} J{extra}")
+    if heel:
+        print(f"mean step period {t_end / max(len(heel), 1):.6f} s")
+    return 0
+
+
+def _write_trajectory(path: Path, s) -> None:
+    cols = {"t": s.t, "q1": s.q[:, 0], "q2": s.q[:, 1], "q3": s.q[:, 2], "dq1": s.dq[:, 0], "dq2": s.dq[:, 1],
+            "dq3": s.dq[:, 2], "kinetic": s.kinetic, "potential": s.potential, "total": s.total,
+            "stance": np.array([int(p) for p in s.stance])}
+    if path.suffix == ".npz":
+        np.savez(path, **cols)
+    elif path.suffix == ".csv":
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(cols)
+            for row in zip(*cols.values()):
+                w.writerow([repr(float(v)) for v in row])
+    else:
+        raise ValueError(f"--out {path}: expected a .csv or .npz file name")
+
+
+# ----------------------------------------------------------------------------- entry point
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(prog="kw_walker", description="The kneed passive dynamic walker model.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for sc in SUBCOMMANDS.values():
+        p = sub.add_parser(sc.name, help=sc.help, description=sc.help)
+        add_model_options(p)
+        sc.configure(p)
+        p.set_defaults(_run=sc.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point; returns the exit status (2 for bad input)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args))
+    except (ParameterError, ValueError) as exc:
+        print(f"kw_walker {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
