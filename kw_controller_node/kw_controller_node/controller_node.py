@@ -100,6 +100,14 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except BaseException:  # a refused parameter or a wire that cannot be opened: leave nothing behind
+            self.close()
+            self.destroy_node()
+            raise
+
+    def _setup(self) -> None:
         # Registered before declaring, so that start-up values pass the same checks.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_all(self, PARAMS)

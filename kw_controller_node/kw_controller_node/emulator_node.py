@@ -68,6 +68,14 @@ class BoardEmulatorNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except BaseException:  # a refused parameter or a wire that cannot be opened: leave nothing behind
+            self.close()
+            self.destroy_node()
+            raise
+
+    def _setup(self) -> None:
         self.add_on_set_parameters_callback(self._on_set_parameters)
         declare_all(self, PARAMS)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -136,16 +144,14 @@ class BoardEmulatorNode(Node):
             emulator.stop()
 
 
-def _make() -> BoardEmulatorNode:
-    node = BoardEmulatorNode()
+def _announce(node: BoardEmulatorNode) -> None:
     print(node.location, flush=True)  # the first line on stdout: where the controller finds the board
     node.get_logger().info(f"board on {node.location}")
-    return node
 
 
 def main(args: Optional[list[str]] = None) -> int:
     """Run the emulated board until SIGINT (exit 0); a refused start-up parameter exits 2 with the reason."""
-    return spin_node(_make, NODE_NAME, args)
+    return spin_node(BoardEmulatorNode, NODE_NAME, args, ready=_announce)
 
 
 if __name__ == "__main__":

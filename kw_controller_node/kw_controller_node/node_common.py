@@ -100,8 +100,9 @@ class Inbox(Generic[T]):
                 self._node.get_logger().error(f"handling {item!r} failed: {type(exc).__name__}: {exc}")
 
 
-def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
-    """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
+def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None,
+              ready: Optional[Callable[[Node], None]] = None) -> int:
+    """Create the node with ``make``, call ``ready(node)``, spin until SIGINT; return the exit code.
 
     0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter (the
     reason is printed on stderr, naming the parameter) or could not open its wire. ``node.close()`` is called if it exists.
@@ -111,6 +112,8 @@ def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = N
     code = 0
     try:
         node = make()
+        if ready is not None:  # after ``node`` is set: a SIGINT from here on still destroys it
+            ready(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
