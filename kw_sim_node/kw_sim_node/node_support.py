@@ -1,0 +1,135 @@
+"""What the project's nodes share: declared parameters, a thread-safe inbox onto the
+executor thread, and the ``main()`` loop.
+
+* :class:`Param` describes one parameter (default, description, range, choices, read-only);
+  :func:`declare_all` declares a table of them with ``ParameterDescriptor`` s and
+  :func:`check_choices` gives the reason a string value is refused.
+* :class:`Inbox`: the board adapters and the emulated board call back on their own threads; an
+  inbox takes such items on any thread (a queue) and wakes the executor with a guard condition,
+  whose callback hands them, in order, to a handler on the executor thread. Only the queue and
+  ``GuardCondition.trigger`` (thread-safe in rcl) are touched from foreign threads.
+* :func:`spin_node` runs one node on a ``SingleThreadedExecutor`` (the ``MultiThreadedExecutor``
+  of rclpy 9.1.2 starves timers) and turns SIGINT / external shutdown into exit code 0 and a bad
+  start-up parameter into exit code 2 with the reason.
+"""
+from __future__ import annotations
+
+import queue
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Generic, Optional, Sequence, TypeVar
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One node parameter: its default fixes its type; ``limits`` (lo, hi) become the descriptor's range."""
+
+    name: str
+    default: Any
+    description: str
+    limits: Optional[tuple[float, float]] = None
+    choices: Optional[tuple[str, ...]] = None
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ``ParameterDescriptor`` announced for this parameter."""
+        d = ParameterDescriptor(name=self.name, description=self.description, read_only=self.read_only)
+        if self.choices:
+            d.additional_constraints = "one of: " + ", ".join(self.choices)
+        if self.limits is not None:
+            lo, hi = self.limits
+            if isinstance(self.default, bool) or not isinstance(self.default, (int, float)):
+                raise TypeError(f"parameter {self.name}: limits need a numeric default")
+            if isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+            else:
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        return d
+
+
+def declare_all(node: Node, params: Sequence[Param]) -> None:
+    """Declare every parameter of ``params`` on ``node`` (raises rclpy's exceptions for a refused value)."""
+    for p in params:
+        node.declare_parameter(p.name, p.default, p.descriptor())
+
+
+def check_choices(params: Sequence[Param], parameter: Parameter) -> Optional[str]:
+    """The reason ``parameter`` is refused because it is not one of its choices, or None."""
+    spec = next((p for p in params if p.name == parameter.name), None)
+    if spec is None or not spec.choices or parameter.value in spec.choices:
+        return None
+    return f"parameter {parameter.name}: expected one of {', '.join(spec.choices)}, got {parameter.value!r}"
+
+
+class Inbox(Generic[T]):
+    """Items put on any thread, handled one by one, in order, on the node's executor thread.
+
+    A handler that raises is logged with the item and the inbox goes on: one bad item never
+    stops the node.
+    """
+
+    def __init__(self, node: Node, handler: Callable[[T], None]) -> None:
+        self._node = node
+        self._handler = handler
+        self._queue: "queue.SimpleQueue[T]" = queue.SimpleQueue()
+        self._guard = node.create_guard_condition(self._drain)
+
+    def put(self, item: T) -> None:
+        """Hand ``item`` over (safe on any thread)."""
+        self._queue.put(item)
+        self._guard.trigger()
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                self._handler(item)
+            except Exception as exc:  # noqa: BLE001 - a node never dies from one event
+                self._node.get_logger().error(f"handling {item!r} failed: {type(exc).__name__}: {exc}")
+
+
+def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
+    """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
+
+    0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter (the
+    reason is printed on stderr, naming the parameter) or could not open its wire. ``node.close()`` is called if it exists.
+    """
+    rclpy.init(args=args)
+    node: Optional[Node] = None
+    code = 0
+    try:
+        node = make()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # SIGINT shuts the context down while a callback may still be publishing: that is the
+        # normal end, not a failure. Anything else is a real error.
+        if rclpy.ok():
+            raise
+    except (InvalidParameterValueException, InvalidParameterTypeException, ValueError, OSError) as exc:
+        print(f"{name}: refused to start: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

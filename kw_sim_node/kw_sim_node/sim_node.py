@@ -1,0 +1,458 @@
+"""kw_sim_node: the kneed walker simulated live on ROS 2.
+
+The node owns a :class:`kw_sim_node.walker.model.Walker` and maps it onto ROS: it advances the
+walker in step with the wall clock (times ``real_time_factor``; 0 means as fast as possible),
+publishes samples of the integrator's dense output at the exact publish times (every
+1/``publish_rate`` s of simulation time), each event at its exact time, and the switch
+transitions the robot's board would report. In ``clutch`` knee mode it takes the clutches from
+``/board/clutch_state``. Topics, QoS and services: docs/architecture.md; the clutch rules:
+docs/model.md.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from kw_msgs.msg import ClutchState, GaitEvent, SwitchEvent, WalkerState as WalkerStateMsg
+from kw_msgs.srv import SetWalkerState, StepWalker
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
+from kw_sim_node.node_support import Param, check_choices, declare_all, spin_node
+from kw_sim_node.urdf import walker_urdf
+from kw_sim_node.walker.analysis import default_state
+from kw_sim_node.walker.model import (
+    INTEGRATORS, KNEE_MODES, SCUFF_POLICIES, Event, EventType, FlatTerrain, Phase, ProfileTerrain, RandomTerrain,
+    SimConfig, Terrain, Walker, WalkerState,
+)
+from kw_sim_node.walker.params import MODELS, ParameterError, WalkerParams, load_params, preset
+
+NODE_NAME = "kw_sim_node"
+MODEL_PARAMETERS = ("a1", "b1", "a2", "b2", "mH", "mt", "ms", "g", "slope")
+TERRAINS = ("flat", "random", "file")
+PAIRS = ("inner", "outer")
+FRAME_ID = "slope"
+# In as-fast-as-possible mode, simulation time advanced per timer callback (s): long enough to
+# amortise the callback, short enough that services stay responsive.
+FAST_CHUNK = 0.05
+# After a stall of the machine, the node catches up at most this much simulation time per
+# callback (s), so that one stall does not turn into one huge burst.
+MAX_CATCH_UP = 0.25
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+SWITCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_PHASE_CODES = {Phase.UNLOCKED: WalkerStateMsg.PHASE_UNLOCKED, Phase.CAPPED: WalkerStateMsg.PHASE_UNLOCKED,
+                Phase.LOCKED: WalkerStateMsg.PHASE_LOCKED, Phase.FALLEN: WalkerStateMsg.PHASE_FALLEN}
+_EVENT_CODES = {EventType.KNEE_STRIKE: GaitEvent.KNEE_STRIKE, EventType.KNEE_CAP: GaitEvent.KNEE_STRIKE,
+                EventType.HEEL_STRIKE: GaitEvent.HEEL_STRIKE, EventType.FALL: GaitEvent.FALL,
+                EventType.SCUFF: GaitEvent.SCUFF}
+_KNEE_SWITCH = {LegPair.INNER: SwitchEvent.SWITCH_INNER_KNEE, LegPair.OUTER: SwitchEvent.SWITCH_OUTER_KNEE}
+_FOOT_SWITCH = {LegPair.INNER: SwitchEvent.SWITCH_INNER_FOOT, LegPair.OUTER: SwitchEvent.SWITCH_OUTER_FOOT}
+
+PARAMETERS = (
+    Param("params_file", "", "YAML file with the model parameters (keys a1 b1 a2 b2 mH mt ms g slope); "
+          "empty: the preset", read_only=True),
+    Param("preset", "default", "model parameters when no file is given", choices=("default", "thesis"), read_only=True),
+    Param("model", "kneed", "kneed, or compass (knee always locked)", choices=MODELS, read_only=True),
+    Param("integrator", "accurate", "accurate (DOP853, exact events) or thesis (Euler 1e-3 s)",
+          choices=INTEGRATORS, read_only=True),
+    Param("scuff", "ignore", "foot scuffing: ignore, or fall (the swing foot through the ground is a fall)",
+          choices=SCUFF_POLICIES),
+    Param("knee_mode", "passive", "passive (knees lock at knee strike) or clutch (from /board/clutch_state)",
+          choices=KNEE_MODES),
+    Param("publish_rate", 1000.0, "samples per second of simulation time, Hz", limits=(1.0, 10000.0)),
+    Param("real_time_factor", 1.0, "simulation time per wall time; 0: as fast as possible", limits=(0.0, 1000.0)),
+    Param("publish_clock", True, "publish the simulation time on /clock"),
+    Param("terrain", "flat", "footstep heights: flat, random (normal, terrain_roughness), file (terrain_file)",
+          choices=TERRAINS, read_only=True),
+    Param("terrain_roughness", 0.0, "standard deviation of the random footstep heights, m", limits=(0.0, 0.1),
+          read_only=True),
+    Param("terrain_seed", 0, "seed of the random terrain", limits=(0, 2**31 - 1), read_only=True),
+    Param("terrain_file", "", "footstep heights, one per line, m (terrain: file)", read_only=True),
+    Param("initial_state", [0.0], "q1 q2 q3 dq1 dq2 dq3 (rad, rad/s) just after heel strike; "
+          "[0.0] (one value): the fixed point"),
+    Param("initial_stance", "inner", "the leg pair standing at the start", choices=PAIRS),
+    Param("auto_reset", False, "after a fall, reset to the fixed point"),
+    Param("auto_reset_delay", 1.0, "wall time from a fall to the automatic reset, s", limits=(0.0, 60.0)),
+)
+
+
+def stamp(t: float) -> Time:
+    """A builtin_interfaces/Time from a simulation time in s (nanosecond resolution)."""
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def board_time_us(t: float) -> int:
+    """The simulated board's clock at simulation time ``t``: microseconds since the start."""
+    return int(round(t * 1e6))
+
+
+@dataclass
+class _Clock:
+    """Simulation time against wall time: sim = sim_anchor + factor * (wall - wall_anchor)."""
+
+    sim_anchor: float = 0.0
+    wall_anchor: float = 0.0
+    paused: bool = False
+
+    def rebase(self, sim_now: float) -> None:
+        """Restart the correspondence at the current wall time."""
+        self.sim_anchor, self.wall_anchor = sim_now, time.monotonic()
+
+
+class SimNode(Node):
+    """The walker, advanced with the wall clock and published."""
+
+    def __init__(self) -> None:
+        """Declare the parameters, build the walker at its start state, create topics and services."""
+        super().__init__(NODE_NAME)
+        declare_all(self, PARAMETERS)
+        base = self._base_params()
+        for name in MODEL_PARAMETERS:
+            self.declare_parameter(name, float(getattr(base, name)), Param(
+                name, 0.0, f"model parameter {name} (Table 3.1; overrides the file or preset)", read_only=True).descriptor())
+        self.params = WalkerParams(**{name: self.get_parameter(name).value for name in MODEL_PARAMETERS}).validated(
+            model=self._value("model"), source=f"node {NODE_NAME}")
+        self.config = SimConfig(model=self._value("model"), integrator=self._value("integrator"),
+                                scuff=self._value("scuff"), knee_mode=self._value("knee_mode"))
+        self.walker = Walker(self.params, self.config, terrain=self._terrain())
+        self.fixed_point = default_state(self.params, self.config)
+        self.walker.reset(self._initial_state(self._value("initial_state")), stance=self._stance())
+
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
+        self.pub_state = self.create_publisher(WalkerStateMsg, "/walker/state", STREAM_QOS)
+        self.pub_events = self.create_publisher(GaitEvent, "/walker/events", EVENT_QOS)
+        self.pub_switches = self.create_publisher(SwitchEvent, "/board/switches", SWITCH_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)
+        self.pub_description = self.create_publisher(String, "/robot_description", LATCHED_QOS)
+        self.pub_description.publish(String(data=walker_urdf(self.params)))
+        self.create_subscription(ClutchState, "/board/clutch_state", self._on_clutch_state, LATCHED_QOS)
+        self.create_service(Trigger, "/walker/reset", self._srv_reset)
+        self.create_service(SetWalkerState, "/walker/set_state", self._srv_set_state)
+        self.create_service(Trigger, "/walker/pause", self._srv_pause)
+        self.create_service(Trigger, "/walker/resume", self._srv_resume)
+        self.create_service(StepWalker, "/walker/step", self._srv_step)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.switch_sequence = 0
+        self.clock = _Clock()
+        self._restart_sampling()
+        self._fall_wall_time: Optional[float] = None
+        self._timer = self.create_timer(self._tick_period(), self._tick)
+        self.get_logger().info(
+            f"walking from {self._describe_state()} ({self.config.model}, {self.config.integrator} integrator, "
+            f"{self.config.knee_mode} knees, {self._value('publish_rate'):g} Hz, "
+            f"real-time factor {self._value('real_time_factor'):g})")
+
+    # -- parameters ------------------------------------------------------------------------------
+    def _value(self, name: str):
+        return self.get_parameter(name).value
+
+    def _base_params(self) -> WalkerParams:
+        path = self._value("params_file")
+        return load_params(path, model=self._value("model")) if path else preset(self._value("preset"))
+
+    def _terrain(self) -> Terrain:
+        kind = self._value("terrain")
+        if kind == "random":
+            return RandomTerrain(sigma=self._value("terrain_roughness"), seed=self._value("terrain_seed"))
+        if kind == "file":
+            path = self._value("terrain_file")
+            if not path:
+                raise ValueError("parameter terrain_file: a file is needed with terrain: file")
+            return ProfileTerrain.load(path)
+        return FlatTerrain()
+
+    def _stance(self) -> LegPair:
+        return LegPair[self._value("initial_stance").upper()]
+
+    def _initial_state(self, values) -> WalkerState:
+        """The state of parameter initial_state: the fixed point for one value, else 6 numbers."""
+        values = list(values)
+        if len(values) == 1:
+            return self.fixed_point
+        if len(values) != 6:
+            raise ValueError(f"parameter initial_state: expected 6 numbers (q1 q2 q3 dq1 dq2 dq3) or one, got {len(values)}")
+        return WalkerState(tuple(values[:3]), tuple(values[3:]))
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Validate run-time changes; a refused change leaves the node as it was."""
+        for parameter in parameters:
+            reason = check_choices(PARAMETERS, parameter)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            if parameter.name == "initial_state":
+                try:
+                    self.walker._validate(np.array([*self._initial_state(parameter.value).q,
+                                                    *self._initial_state(parameter.value).dq]), Phase.UNLOCKED)
+                except ValueError as error:
+                    return SetParametersResult(successful=False, reason=f"parameter initial_state: {error}")
+        for parameter in parameters:
+            if parameter.name in ("scuff", "knee_mode"):
+                self.config = replace(self.config, **{parameter.name: parameter.value})
+                self.walker.config = self.config
+            elif parameter.name in ("publish_rate", "real_time_factor"):
+                # Applied after this callback returns, when the new value is in place.
+                self.create_timer(0.0, self._retime_once)
+        return SetParametersResult(successful=True)
+
+    def _retime_once(self) -> None:
+        for timer in list(self.timers):
+            if timer is not self._timer and timer.timer_period_ns == 0:
+                self.destroy_timer(timer)
+        self._timer.cancel()
+        self.destroy_timer(self._timer)
+        self._restart_sampling()
+        self._timer = self.create_timer(self._tick_period(), self._tick)
+
+    def _tick_period(self) -> float:
+        rate = self._value("publish_rate")
+        return 0.001 if self._value("real_time_factor") == 0 else min(1.0 / rate, 0.01)
+
+    # -- the simulation loop -----------------------------------------------------------------------
+    def _restart_sampling(self) -> None:
+        """Publish from the walker's current time on, on a fresh grid and a fresh wall-clock anchor."""
+        rate = self._value("publish_rate")
+        self.sample_period = 1.0 / rate
+        self.next_sample = math.ceil(self.walker.time * rate - 1e-9)
+        self.clock.rebase(self.walker.time)
+
+    def _tick(self) -> None:
+        if self.clock.paused:
+            return
+        factor = self._value("real_time_factor")
+        now = self.walker.time
+        if factor == 0:
+            target = now + FAST_CHUNK
+        else:
+            target = self.clock.sim_anchor + factor * (time.monotonic() - self.clock.wall_anchor)
+            if target - now > MAX_CATCH_UP:
+                target = now + MAX_CATCH_UP
+                self.clock.rebase(target)  # drop the lag rather than publish it in bursts forever
+                self.clock.sim_anchor = target
+        if target > now:
+            self._advance(target)
+        self._maybe_auto_reset()
+
+    def _advance(self, target: float, heel_strikes: int = -1) -> list[Event]:
+        """Advance to ``target`` (or by ``heel_strikes``), publishing samples and events in time order."""
+        start = self.walker.time
+        events = self.walker.advance(target) if heel_strikes < 0 else self.walker.run_steps(heel_strikes, target)
+        rate = self._value("publish_rate")
+        last = math.floor(self.walker.time * rate + 1e-9)
+        times = np.arange(self.next_sample, last + 1) / rate
+        times = times[times >= start - 1e-12]
+        self.next_sample = last + 1
+        samples = self._samples(times)
+        heels = [e for e in events if e.type is EventType.HEEL_STRIKE]
+        pending = iter(sorted(events, key=lambda e: e.time))
+        event = next(pending, None)
+        for k, t in enumerate(times):
+            while event is not None and event.time <= t:
+                self._publish_event(event)
+                event = next(pending, None)
+            # The stance foot at t: the one the next heel strike leaves, or the present one.
+            later = [e for e in heels if e.time > t]
+            foot = self._along_slope(later[0].stance_foot) if later else self.walker.stance_foot
+            self._publish_sample(t, samples, k, foot, self.walker.step - len(later))
+        while event is not None:
+            self._publish_event(event)
+            event = next(pending, None)
+        if self.walker.fallen and self._fall_wall_time is None:
+            self._fall_wall_time = time.monotonic()
+        return events
+
+    def _along_slope(self, foot_xy: tuple[float, float]) -> float:
+        """Distance down the slope of a foot at world (x, y) (x forward, y up), m."""
+        s = self.params.slope
+        return foot_xy[0] * math.cos(s) - foot_xy[1] * math.sin(s)
+
+    def _samples(self, times: np.ndarray):
+        """q, dq, kinetic, potential, stance and phase per time: dense output, or the frozen fall."""
+        if times.size == 0:
+            return None
+        try:
+            s = self.walker.sample(times)
+            return s.q, s.dq, s.kinetic, s.potential, s.stance, s.phase
+        except ValueError:
+            if not self.walker.fallen:
+                raise
+            ke, pe = self.walker.energy()
+            n = times.size
+            return (np.tile(self.walker.q, (n, 1)), np.tile(self.walker.dq, (n, 1)), np.full(n, ke), np.full(n, pe),
+                    [self.walker.stance] * n, [Phase.FALLEN] * n)
+
+    def _publish_sample(self, t: float, samples, k: int, foot: float, step: int) -> None:
+        q, dq, kinetic, potential, stance, phase = samples
+        header_stamp = stamp(t)
+        joints = JointState()
+        joints.header.stamp = header_stamp
+        joints.name = list(JOINT_NAMES)
+        joints.position = joint_positions(q[k], stance[k])
+        joints.velocity = joint_velocities(dq[k], stance[k])
+        self.pub_joints.publish(joints)
+        msg = WalkerStateMsg()
+        msg.header.stamp = header_stamp
+        msg.header.frame_id = FRAME_ID
+        msg.phase = _PHASE_CODES[phase[k]]
+        msg.stance_pair = int(stance[k])
+        msg.q = q[k].tolist()
+        msg.dq = dq[k].tolist()
+        msg.kinetic_energy = float(kinetic[k])
+        msg.potential_energy = float(potential[k])
+        msg.total_energy = float(kinetic[k] + potential[k])
+        msg.step_index = step
+        msg.stance_foot_position = float(foot)
+        msg.stance_foot_height = float(self.walker.terrain.heights(step, 1)[0])
+        self.pub_state.publish(msg)
+        if self._value("publish_clock"):
+            self.pub_clock.publish(Clock(clock=header_stamp))
+
+    def _publish_event(self, event: Event) -> None:
+        msg = GaitEvent()
+        msg.header.stamp = stamp(event.time)
+        msg.header.frame_id = FRAME_ID
+        msg.type = _EVENT_CODES[event.type]
+        swing = event.pair.other()
+        msg.leg_pair = int(swing) if event.type in (EventType.KNEE_STRIKE, EventType.KNEE_CAP, EventType.HEEL_STRIKE) \
+            else int(event.pair)
+        msg.step_index = event.step
+        msg.q = list(event.q_minus)
+        msg.dq_pre = list(event.dq_minus)
+        msg.dq_post = list(event.dq_plus) if event.type is not EventType.HEEL_STRIKE else self._unswapped(event)
+        msg.energy_lost = float(event.energy_lost)
+        msg.reason = "" if event.type in (EventType.KNEE_STRIKE, EventType.HEEL_STRIKE) else self._reason(event)
+        self.pub_events.publish(msg)
+        if event.type in (EventType.KNEE_STRIKE, EventType.KNEE_CAP):
+            self._publish_switch(_KNEE_SWITCH[swing], True, event.time)
+        elif event.type is EventType.HEEL_STRIKE:
+            # The landing pair's foot closes; the other pair lifts off and its knee is free again.
+            self._publish_switch(_FOOT_SWITCH[swing], True, event.time)
+            self._publish_switch(_FOOT_SWITCH[event.pair], False, event.time)
+            self._publish_switch(_KNEE_SWITCH[event.pair], False, event.time)
+        log = self.get_logger().warning if event.type in (EventType.FALL, EventType.SCUFF) else self.get_logger().debug
+        log(f"{event.type.value} of the {LegPair(msg.leg_pair).name.lower()} pair at t = {event.time:.9f} s, step {event.step}"
+            + (f": {msg.reason}" if msg.reason else ""))
+
+    @staticmethod
+    def _unswapped(event: Event) -> list[float]:
+        """Post-heel-strike rates in the pre-swap order (as GaitEvent documents them)."""
+        d1, d2, _d3 = event.dq_plus
+        return [d2, d1, d1]
+
+    @staticmethod
+    def _reason(event: Event) -> str:
+        if event.type is EventType.SCUFF:
+            return "the swing foot passed below the ground"
+        if event.type is EventType.KNEE_CAP:
+            return "knee cap: the clutch was released, the knee stays free"
+        return event.reason.value.replace("_", " ")
+
+    def _publish_switch(self, switch_id: int, closed: bool, t: float) -> None:
+        self.switch_sequence += 1
+        msg = SwitchEvent(switch_id=switch_id, closed=closed, board_time_us=board_time_us(t), sequence=self.switch_sequence)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = "sim_board"
+        self.pub_switches.publish(msg)
+
+    def _maybe_auto_reset(self) -> None:
+        if self._fall_wall_time is None or not self._value("auto_reset"):
+            return
+        if time.monotonic() - self._fall_wall_time >= self._value("auto_reset_delay"):
+            self.get_logger().info("auto reset after the fall")
+            self._reset_to(self.fixed_point, self.walker.stance)
+
+    def _reset_to(self, state: WalkerState, stance: LegPair) -> None:
+        self.walker.reset(state, stance=stance, time=self.walker.time)
+        self._fall_wall_time = None
+        self._restart_sampling()
+
+    def _describe_state(self) -> str:
+        q, dq = self.walker.q, self.walker.dq
+        return f"q = ({q[0]:.4f}, {q[1]:.4f}, {q[2]:.4f}) rad, dq = ({dq[0]:.4f}, {dq[1]:.4f}, {dq[2]:.4f}) rad/s"
+
+    # -- services -----------------------------------------------------------------------------------
+    def _srv_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._reset_to(self.fixed_point, self.walker.stance)
+        response.success, response.message = True, f"reset to the fixed point: {self._describe_state()}"
+        return response
+
+    def _srv_set_state(self, request: SetWalkerState.Request, response: SetWalkerState.Response):
+        if request.to_fixed_point:
+            self._reset_to(self.fixed_point, self.walker.stance)
+            response.success, response.message = True, f"reset to the fixed point: {self._describe_state()}"
+            return response
+        phases = {WalkerStateMsg.PHASE_UNLOCKED: Phase.UNLOCKED, WalkerStateMsg.PHASE_LOCKED: Phase.LOCKED}
+        if request.phase not in phases:
+            response.success, response.message = False, f"phase {request.phase}: expected PHASE_UNLOCKED (0) or PHASE_LOCKED (1)"
+            return response
+        if request.stance_pair not in (LegPair.INNER, LegPair.OUTER):
+            response.success, response.message = False, f"stance_pair {request.stance_pair}: expected 0 (inner) or 1 (outer)"
+            return response
+        state = WalkerState(tuple(map(float, request.q)), tuple(map(float, request.dq)), phases[request.phase])
+        try:
+            self._reset_to(state, LegPair(request.stance_pair))
+        except ValueError as error:
+            response.success, response.message = False, str(error)
+            return response
+        response.success, response.message = True, f"state set: {self._describe_state()}"
+        return response
+
+    def _srv_pause(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.clock.paused = True
+        response.success, response.message = True, f"paused at t = {self.walker.time:.6f} s"
+        return response
+
+    def _srv_resume(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.clock.paused = False
+        self.clock.rebase(self.walker.time)
+        response.success, response.message = True, f"resumed at t = {self.walker.time:.6f} s"
+        return response
+
+    def _srv_step(self, request: StepWalker.Request, response: StepWalker.Response) -> StepWalker.Response:
+        if request.steps == 0:
+            response.success, response.message = False, "steps: 0 steps asked; expected at least 1"
+        elif self.walker.fallen:
+            response.success, response.message = False, "the walker has fallen: reset it first"
+        else:
+            goal = self.walker.step + request.steps
+            # Publish as it goes, in bounded chunks of simulation time, until the steps are done.
+            while self.walker.step < goal and not self.walker.fallen:
+                self._advance(self.walker.time + 1.0, heel_strikes=goal - self.walker.step)
+            self.clock.rebase(self.walker.time)
+            response.success = not self.walker.fallen
+            response.message = (f"walked to step {self.walker.step}" if response.success
+                                else f"fell at step {self.walker.step}")
+        response.step_index = self.walker.step
+        response.sim_time = stamp(self.walker.time)
+        return response
+
+    # -- clutch mode -----------------------------------------------------------------------------------
+    def _on_clutch_state(self, msg: ClutchState) -> None:
+        for pair in (LegPair.INNER, LegPair.OUTER):
+            self.walker.set_clutch(pair, bool(msg.engaged[int(pair)]))
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Run the node until SIGINT (exit code 0)."""
+    return spin_node(SimNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
