@@ -86,7 +86,9 @@ PARAMETERS = (
     Param("terrain_file", "", "footstep heights, one per line, m (terrain: file)", read_only=True),
     Param("initial_state", [0.0], "q1 q2 q3 dq1 dq2 dq3 (rad, rad/s) just after heel strike; "
           "[0.0] (one value): the fixed point"),
-    Param("initial_stance", "inner", "the leg pair standing at the start", choices=PAIRS),
+    # The outer pair stands first, so that the inner pair swings first: the order of the
+    # controller's cycle (inside kneestrike, inside heelstrike, ...).
+    Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS),
     Param("auto_reset", False, "after a fall, reset to the fixed point"),
     Param("auto_reset_delay", 1.0, "wall time from a fall to the automatic reset, s", limits=(0.0, 60.0)),
 )
@@ -151,7 +153,11 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.switch_sequence = 0
-        self.clock = _Clock()
+        self._clutch_known = False
+        # In clutch mode the robot is held until the board has said which clutches are engaged.
+        self.clock = _Clock(paused=self.config.knee_mode == "clutch")
+        if self.clock.paused:
+            self.get_logger().info("clutch knees: waiting for the first /board/clutch_state before walking")
         self._restart_sampling()
         self._fall_wall_time: Optional[float] = None
         self._timer = self.create_timer(self._tick_period(), self._tick)
@@ -447,6 +453,12 @@ class SimNode(Node):
     def _on_clutch_state(self, msg: ClutchState) -> None:
         for pair in (LegPair.INNER, LegPair.OUTER):
             self.walker.set_clutch(pair, bool(msg.engaged[int(pair)]))
+        if not self._clutch_known:
+            self._clutch_known = True
+            if self.config.knee_mode == "clutch" and self.clock.paused:
+                self.get_logger().info(f"clutches {list(msg.engaged)}: walking")
+                self.clock.paused = False
+                self.clock.rebase(self.walker.time)
 
 
 def main(args: Optional[list[str]] = None) -> int:
