@@ -16,7 +16,7 @@ __all__ = [
     "UNLOCKED", "LOCKED", "FALLEN", "CAPPED",
     "constants", "accel_unlocked", "accel_locked", "rhs", "mass_matrix", "bias_unlocked",
     "bias_locked", "point_kinematics", "kinetic_energy", "potential_energy", "knee_strike",
-    "heel_strike", "foot_height", "foot_ahead", "angular_momenta_knee", "angular_momenta_heel",
+    "heel_strike", "foot_height", "foot_height_rate", "foot_ahead", "angular_momenta_knee", "angular_momenta_heel",
 ]
 
 UNLOCKED = 0
@@ -232,10 +232,10 @@ def potential_energy(q: np.ndarray, p: np.ndarray, foot_y: float) -> float:
 
 @njit(cache=True)
 def foot_height(q: np.ndarray, k: np.ndarray) -> tuple[float, float]:
-    """Swing foot's distance above the slope line through the stance foot, and its rate factor.
+    """(d, ahead) of the swing foot relative to the stance foot, m.
 
-    Returns (d, dd_dq-weights as a packed float) -- see foot_height_rate; d is measured
-    perpendicular to the slope: L cos(q1+s) - lt cos(q2+s) - ls cos(q3+s).
+    d: distance above the slope line through the stance foot, perpendicular to the slope,
+    L cos(q1+s) - lt cos(q2+s) - ls cos(q3+s); ahead: distance along the slope, downhill positive.
     """
     s = k[K_SLOPE]
     d = k[K_L] * math.cos(q[0] + s) - k[K_LT] * math.cos(q[1] + s) - k[K_LS] * math.cos(q[2] + s)
