@@ -366,6 +366,12 @@ class Walker:
         self._st[C.S_ZPREV] = 0.0
         self._span = np.empty((0, C.N_SEG))
 
+    def validate_state(self, state: WalkerState | Mapping[str, float]) -> None:
+        """Raise ValueError with the reason if ``state`` could not be passed to :meth:`reset`."""
+        if isinstance(state, Mapping):
+            state = WalkerState.from_mapping(state)
+        self._validate(np.array([*state.q, *state.dq], dtype=np.float64), state.phase)
+
     def _validate(self, y: np.ndarray, phase: Phase) -> None:
         if not np.all(np.isfinite(y)):
             raise ValueError("state: every angle and rate must be finite")
@@ -471,7 +477,9 @@ class Walker:
             raise ValueError("advance: t_end must be finite")
         events: list[Event] = []
         spans: list[np.ndarray] = []
+        # Read the configuration at every call: a caller may swap ``config`` (same model) between calls.
         cfgi = self.config.int_array(self._clutch, record=True)
+        self._cfgf = self.config.float_array()
         if self.config.knee_mode == "clutch" and not self.fallen and not self._clutch[int(self._st[C.S_STANCE])]:
             evs = self._evs_buf
             n = C._fall(self._st, evs, 0, C.R_BUCKLE, float(self._st[C.S_T]), self._st[0:6].copy())
