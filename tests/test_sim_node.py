@@ -1,0 +1,198 @@
+"""kw_sim_node as a real process, observed by a plain rclpy client: samples, events, energy,
+clock, services, parameters, clutch mode, and a clean SIGINT."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+pytestmark = pytest.mark.ros
+
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Numba kernels are compiled by the setup; a cold start still gets time to compile them.
+START_TIMEOUT = 60.0
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class Recorder:
+    """Everything the node publishes, kept in arrival order."""
+
+    def __init__(self, client) -> None:
+        from kw_msgs.msg import GaitEvent, SwitchEvent, WalkerState
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        self.joints, self.states, self.events, self.clock, self.switches = [], [], [], [], []
+        node = client.node
+        node.create_subscription(JointState, "/joint_states", self.joints.append, DEEP)
+        node.create_subscription(WalkerState, "/walker/state", self.states.append, DEEP)
+        node.create_subscription(GaitEvent, "/walker/events", self.events.append, DEEP)
+        node.create_subscription(Clock, "/clock", self.clock.append, DEEP)
+        node.create_subscription(SwitchEvent, "/board/switches", self.switches.append, DEEP)
+
+    def heel_strikes(self):
+        from kw_msgs.msg import GaitEvent
+
+        return [e for e in self.events if e.type == GaitEvent.HEEL_STRIKE]
+
+
+def _library_fixed_point():
+    from kw_sim_node.walker.analysis import fixed_point
+    from kw_sim_node.walker.model import SimConfig
+    from kw_sim_node.walker.params import preset
+
+    return fixed_point(preset("default"), SimConfig())
+
+
+def test_walks_publishes_and_refuses_bad_input(processes, ros_client):
+    from kw_msgs.msg import GaitEvent, WalkerState
+    from kw_msgs.srv import SetWalkerState, StepWalker
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from std_srvs.srv import Trigger
+
+    from kw_sim_node.joints import JOINT_NAMES
+
+    rec = Recorder(ros_client)
+    sim = processes.start("kw_sim_node", "kw_sim_node", "--ros-args", "-p", "real_time_factor:=2.0")
+    ros_client.wait_for_topics(["/joint_states", "/walker/events"], timeout=START_TIMEOUT)
+    ros_client.spin_until(lambda: len(rec.heel_strikes()) >= 7, 60.0, "7 heel strikes")
+    ros_client.spin_for(0.5)  # the other topics of the same instants may still be on their way
+
+    assert len(rec.joints) >= 1000
+    assert list(rec.joints[-1].name) == list(JOINT_NAMES)
+    # The step period seen on the topic is the library's fixed-point period.
+    fp = _library_fixed_point()
+    heel_times = np.array([_t(e.header.stamp) for e in rec.heel_strikes()])
+    period = float(np.mean(np.diff(heel_times)))
+    assert period == pytest.approx(fp.period, rel=0.01), f"period {period} vs library {fp.period}"
+    # Knee and heel strikes alternate; a pair's knee strike precedes its own heel strike; pairs alternate.
+    walking = [e for e in rec.events if e.type in (GaitEvent.KNEE_STRIKE, GaitEvent.HEEL_STRIKE)]
+    types = [e.type for e in walking]
+    first = types.index(GaitEvent.KNEE_STRIKE)
+    for a, b in zip(walking[first::2], walking[first + 1::2]):
+        assert (a.type, b.type) == (GaitEvent.KNEE_STRIKE, GaitEvent.HEEL_STRIKE)
+        assert a.leg_pair == b.leg_pair and a.step_index == b.step_index
+        assert _t(a.header.stamp) < _t(b.header.stamp)
+    pairs = [e.leg_pair for e in rec.heel_strikes()]
+    assert all(p != q for p, q in zip(pairs, pairs[1:]))
+    assert all(e.energy_lost > 0 for e in walking)
+
+    # Energy is constant between events: compare the states inside each interval.
+    event_times = sorted(_t(e.header.stamp) for e in rec.events)
+    state_t = np.array([_t(s.header.stamp) for s in rec.states])
+    total = np.array([s.total_energy for s in rec.states])
+    checked = 0
+    for t0, t1 in zip(event_times, event_times[1:]):
+        inside = (state_t > t0 + 1e-9) & (state_t < t1 - 1e-9)
+        if inside.sum() > 10:
+            assert np.ptp(total[inside]) < 1e-7 * abs(np.mean(total[inside])) + 1e-9, (t0, t1)
+            checked += 1
+    assert checked >= 10
+    # States are on the exact publish grid, in order.
+    grid = state_t * 1000.0
+    assert np.allclose(grid, np.round(grid), atol=1e-6) and np.all(np.diff(state_t) > 0)
+    # /clock advances with the events: monotonic, and ticking within a millisecond after each event.
+    clock_t = np.array([_t(c.clock) for c in rec.clock])
+    assert np.all(np.diff(clock_t) > 0)
+    assert clock_t[-1] >= event_times[-2]
+    for te in [t for t in event_times if t < clock_t[-1]]:
+        after = clock_t[clock_t >= te]
+        assert after[0] - te <= 1e-3 + 1e-9
+    # The switches: each knee strike closes that pair's knee switch, each heel strike its foot switch.
+    closed = [(s.switch_id, s.board_time_us) for s in rec.switches if s.closed]
+    for e in walking:
+        expected = {(GaitEvent.KNEE_STRIKE, 0): 0, (GaitEvent.KNEE_STRIKE, 1): 2,
+                    (GaitEvent.HEEL_STRIKE, 0): 1, (GaitEvent.HEEL_STRIKE, 1): 3}[(e.type, e.leg_pair)]
+        assert (expected, round(_t(e.header.stamp) * 1e6)) in closed
+
+    # A bad parameter is refused with its reason; the node keeps publishing.
+    set_params = ros_client.node.create_client(SetParameters, "/kw_sim_node/set_parameters")
+    bad = Parameter(name="scuff", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="sometimes"))
+    result = ros_client.call(set_params, SetParameters.Request(parameters=[bad])).results[0]
+    assert not result.successful and "scuff" in result.reason
+    negative = Parameter(name="publish_rate", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-5.0))
+    assert not ros_client.call(set_params, SetParameters.Request(parameters=[negative])).results[0].successful
+    # A bad state is refused in the response, with the reason; the walker goes on.
+    set_state = ros_client.node.create_client(SetWalkerState, "/walker/set_state")
+    request = SetWalkerState.Request(phase=WalkerState.PHASE_UNLOCKED, stance_pair=0, q=[1.7, -0.3, -0.3], dq=[0.0, 0.0, 0.0])
+    response = ros_client.call(set_state, request)
+    assert not response.success and "hip" in response.message
+    count = len(rec.joints)
+    ros_client.spin_until(lambda: len(rec.joints) > count + 200, 20.0, "joint states after the refusals")
+    assert rec.states[-1].phase != WalkerState.PHASE_FALLEN
+
+    # Pause, step two steps, and the step index moves by exactly two.
+    pause = ros_client.node.create_client(Trigger, "/walker/pause")
+    assert ros_client.call(pause, Trigger.Request()).success
+    ros_client.spin_for(0.3)
+    heels_before = len(rec.heel_strikes())
+    step = ros_client.node.create_client(StepWalker, "/walker/step")
+    stepped = ros_client.call(step, StepWalker.Request(steps=2))
+    ros_client.spin_for(0.5)
+    assert stepped.success and len(rec.heel_strikes()) == heels_before + 2
+    # The call returns right at the second heel strike: the step index counts it.
+    assert stepped.step_index == rec.heel_strikes()[-1].step_index + 1
+    assert _t(stepped.sim_time) == pytest.approx(_t(rec.heel_strikes()[-1].header.stamp), abs=1e-9)
+    assert not ros_client.call(step, StepWalker.Request(steps=0)).success
+    # Reset goes back to the fixed point.
+    reset = ros_client.node.create_client(Trigger, "/walker/reset")
+    assert ros_client.call(reset, Trigger.Request()).success
+    resume = ros_client.node.create_client(Trigger, "/walker/resume")
+    assert ros_client.call(resume, Trigger.Request()).success
+    sim.stop_and_check()
+
+
+class ClutchPlayer:
+    """Plays the controller's part in the test: clutch states as the thesis's cycle wants them."""
+
+    def __init__(self, client, follow: bool) -> None:
+        from kw_msgs.msg import ClutchState, GaitEvent
+
+        self.GaitEvent = GaitEvent
+        self.msg_class = ClutchState
+        self.publisher = client.node.create_publisher(ClutchState, "/board/clutch_state", LATCHED)
+        self.events = []
+        # Outer pair in stance, inner pair swinging (the node's default start); never engaged if not following.
+        self.engaged = [False, True] if follow else [False, False]
+        self.follow = follow
+        client.node.create_subscription(GaitEvent, "/walker/events", self.on_event, DEEP)
+        self.publish()
+
+    def publish(self) -> None:
+        self.publisher.publish(self.msg_class(engaged=list(self.engaged)))
+
+    def on_event(self, event) -> None:
+        self.events.append(event)
+        if not self.follow:
+            return
+        if event.type == self.GaitEvent.KNEE_STRIKE:
+            self.engaged[event.leg_pair] = True  # lock the pair that struck
+        elif event.type == self.GaitEvent.HEEL_STRIKE:
+            self.engaged[1 - event.leg_pair] = False  # unlock the new swing pair
+        self.publish()
+
+
+@pytest.mark.parametrize("follow", [True, False], ids=["clutches-follow-the-cycle", "clutches-never-engaged"])
+def test_clutch_mode(processes, ros_client, follow):
+    from kw_msgs.msg import GaitEvent
+
+    player = ClutchPlayer(ros_client, follow)
+    sim = processes.start("kw_sim_node", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch")
+    ros_client.wait_for_topics(["/walker/events"], timeout=START_TIMEOUT)
+    heels = lambda: sum(1 for e in player.events if e.type == GaitEvent.HEEL_STRIKE)  # noqa: E731
+    falls = lambda: [e for e in player.events if e.type == GaitEvent.FALL]  # noqa: E731
+    if follow:
+        ros_client.spin_until(lambda: heels() >= 8 or falls(), 60.0, "8 heel strikes")
+        assert not falls(), f"the walker fell: {falls()[0].reason}"
+    else:
+        ros_client.spin_until(lambda: bool(falls()), 30.0, "a fall")
+        assert heels() <= 3, "a walker whose clutches never engage should fall within a few steps"
+        assert falls()[0].reason
+    sim.stop_and_check()
