@@ -205,8 +205,7 @@ class SimNode(Node):
                 return SetParametersResult(successful=False, reason=reason)
             if parameter.name == "initial_state":
                 try:
-                    self.walker._validate(np.array([*self._initial_state(parameter.value).q,
-                                                    *self._initial_state(parameter.value).dq]), Phase.UNLOCKED)
+                    self.walker.validate_state(self._initial_state(parameter.value))
                 except ValueError as error:
                     return SetParametersResult(successful=False, reason=f"parameter initial_state: {error}")
         for parameter in parameters:
