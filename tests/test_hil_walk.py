@@ -1,0 +1,79 @@
+"""Hardware in the loop, emulated: kw_sim_node in clutch knee mode, kw_board_emulator and
+kw_controller_node, each in its own process, over serial (a pty pair) and over CAN (python-can
+udp_multicast). The controller keeps the walker walking; stopped, it no longer does: its board
+engages both clutches once the host's heartbeat stops (the safe state), the walker becomes a
+compass gait, and its straight swing leg scuffs the ground (a fall under ``scuff:=fall``).
+
+The walker's knees are held only by the clutches here: each lock is a switch event through the
+emulated board, the controller's state machine, a command back over the wire and a clutch state
+into the simulation, so a walk of 30 steps is 120 round trips without a miss.
+"""
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+from test_controller_node import (
+    TIMEOUT, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
+
+WALK_STEPS = 30
+REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
+
+
+def sim_node_reason() -> str:
+    """Empty if kw_sim_node's node is installed, else why the walk cannot run."""
+    return "" if importlib.util.find_spec("kw_sim_node.sim_node") else "kw_sim_node.sim_node is not there yet"
+
+
+class Gait:
+    """Counts of /walker/events: heel strikes, and falls (a scuff is one: the simulator runs with
+    ``scuff:=fall``, as a real foot cannot pass through the ground)."""
+
+    def __init__(self, client) -> None:
+        from kw_msgs.msg import GaitEvent
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.client = client
+        self.heel_strikes = 0
+        self.falls: list[str] = []
+        self.fall_codes = (GaitEvent.FALL, GaitEvent.SCUFF)
+        self.heel_code = GaitEvent.HEEL_STRIKE
+        client.node.create_subscription(GaitEvent, "/walker/events", self._on_event,
+                                        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _on_event(self, msg) -> None:
+        if msg.type == self.heel_code:
+            self.heel_strikes += 1
+        elif msg.type in self.fall_codes:
+            self.falls.append(f"step {msg.step_index}: {msg.reason}")
+
+
+@pytest.mark.parametrize("wire", ["serial", "can"])
+def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> None:
+    """30 steps without a fall with the controller in the loop; with the controller stopped, a fall
+    within a few steps."""
+    reason = sim_node_reason() or (private_netns_reason() if wire == "can" else "")
+    if reason:
+        pytest.skip(reason)
+    if wire == "can":
+        enable_loopback_multicast()
+    gait = Gait(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", wire, tmp_path)
+    controller = start_controller(processes, *reach, "-p", "start_state:=0")
+    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
+                          "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0",
+                          "-p", f"real_time_factor:={REAL_TIME_FACTOR}")
+    walk_time = 3 * WALK_STEPS * 0.6 / REAL_TIME_FACTOR + TIMEOUT
+    ros_client.spin_until(lambda: gait.heel_strikes >= WALK_STEPS or gait.falls, walk_time,
+                          f"{WALK_STEPS} heel strikes")
+    assert not gait.falls, f"fell after {gait.heel_strikes} steps: {gait.falls}\n{controller.log()[-2000:]}"
+    walked = gait.heel_strikes
+
+    controller.stop_and_check()
+    ros_client.spin_until(lambda: bool(gait.falls), 10 * 0.6 / REAL_TIME_FACTOR + TIMEOUT,
+                          "a fall with the controller stopped")
+    after = gait.heel_strikes - walked
+    assert after <= 5, f"{after} steps after the controller stopped before the fall"
+    sim.stop_and_check()
+    emulator.stop_and_check()
