@@ -84,8 +84,8 @@ PARAMETERS = (
           read_only=True),
     Param("terrain_seed", 0, "seed of the random terrain", limits=(0, 2**31 - 1), read_only=True),
     Param("terrain_file", "", "footstep heights, one per line, m (terrain: file)", read_only=True),
-    Param("initial_state", [0.0], "q1 q2 q3 dq1 dq2 dq3 (rad, rad/s) just after heel strike; "
-          "[0.0] (one value): the fixed point"),
+    Param("initial_state", [0.0], "q1 q2 q3 dq1 dq2 dq3 (rad, rad/s) just after heel strike, the state of the "
+          "start and of /walker/reset; [0.0] (one value): the fixed point"),
     # The outer pair stands first, so that the inner pair swings first: the order of the
     # controller's cycle (inside kneestrike, inside heelstrike, ...).
     Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS),
@@ -381,7 +381,7 @@ class SimNode(Node):
             return
         if time.monotonic() - self._fall_wall_time >= self._value("auto_reset_delay"):
             self.get_logger().info("auto reset after the fall")
-            self._reset_to(self.fixed_point, self.walker.stance)
+            self._reset_to(self._initial_state(self._value("initial_state")), self.walker.stance)
 
     def _reset_to(self, state: WalkerState, stance: LegPair) -> None:
         self.walker.reset(state, stance=stance, time=self.walker.time)
@@ -394,8 +394,8 @@ class SimNode(Node):
 
     # -- services -----------------------------------------------------------------------------------
     def _srv_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._reset_to(self.fixed_point, self.walker.stance)
-        response.success, response.message = True, f"reset to the fixed point: {self._describe_state()}"
+        self._reset_to(self._initial_state(self._value("initial_state")), self.walker.stance)
+        response.success, response.message = True, f"reset to {self._describe_state()}"
         return response
 
     def _srv_set_state(self, request: SetWalkerState.Request, response: SetWalkerState.Response):
