@@ -15,7 +15,7 @@ import importlib.util
 import pytest
 
 from test_controller_node import (
-    TIMEOUT, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
+    START_CLUTCHES, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
 
 WALK_STEPS = 30
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
@@ -59,8 +59,12 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
     if wire == "can":
         enable_loopback_multicast()
     gait = Gait(ros_client)
+    watch = Watch(ros_client)
     emulator, reach = start_emulator(processes, "emulator", wire, tmp_path)
     controller = start_controller(processes, *reach, "-p", "start_state:=0")
+    # The simulator walks from its first clutch state: it must be the controller's, not the board's
+    # safe state from before the link was up (with both knees locked the first swing scuffs).
+    watch.wait_clutches(START_CLUTCHES, "the controller's first command applied by the board")
     sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
                           "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0",
                           "-p", f"real_time_factor:={REAL_TIME_FACTOR}")
