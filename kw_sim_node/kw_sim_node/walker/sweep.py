@@ -1,0 +1,133 @@
+"""The sweep engine shared by the basin of attraction and the rough-terrain Monte Carlo.
+
+A sweep is a list of independent tasks, each a picklable argument for one module-level
+function. :func:`run_tasks` runs them
+
+- in this process (``workers=1``: no start-up cost, the 1-worker reference),
+- on a local process pool (default: one worker per core; workers start from a fork server that
+  has the walker's compiled kernels imported already), or
+- on a Dask distributed cluster when given the scheduler's address (``tcp://host:port``): the
+  existing engine for users who outgrow one machine. The workers need this package installed.
+
+Results come back in task order whatever the engine, so a sweep gives the same numbers on every
+engine and with any number of workers. Batch several grid points per task so the per-task
+overhead (pickling, scheduling) stays small against the work.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any, Callable, Sequence, TypeVar
+
+__all__ = ["run_tasks", "default_workers", "SweepError"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+# Imported once by the fork server, so every pool worker starts with the kernels loaded.
+_PRELOAD = ["kw_sim_node.walker.model", "kw_sim_node.walker.core"]
+
+
+class SweepError(RuntimeError):
+    """A sweep could not run (bad engine settings, unreachable scheduler)."""
+
+
+def default_workers() -> int:
+    """Worker processes of the local pool by default: the usable cores."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _context() -> mp.context.BaseContext:
+    # A fork server rather than a plain fork: the caller may hold threads (a Dask client, the
+    # progress bar's monitor) that a plain fork would copy in an undefined state.
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)
+        return ctx
+    return mp.get_context("spawn")
+
+
+def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None = None,
+              scheduler: str | None = None, progress: bool = False, desc: str = "sweep",
+              weights: Sequence[int] | None = None, unit: str = "task",
+              on_result: Callable[[int, R], None] | None = None) -> list[R]:
+    """Run ``fn(task)`` for every task and return the results in task order.
+
+    ``workers``: local processes (None: one per core; 1: in this process); with ``scheduler``
+    (a Dask scheduler address) the number of Dask workers is the cluster's and ``workers`` is
+    ignored. ``progress`` shows a tqdm bar on stderr counting ``weights`` (default 1 per task)
+    in ``unit``. ``on_result(index, result)`` is called in this process as each task finishes
+    (completion order), e.g. to save partial data; an exception from it (KeyboardInterrupt too)
+    cancels the remaining tasks and propagates.
+    """
+    if workers is not None and workers < 1:
+        raise SweepError(f"workers must be >= 1, got {workers}")
+    n = len(tasks)
+    w = [1] * n if weights is None else [int(v) for v in weights]
+    if len(w) != n:
+        raise SweepError(f"weights: {len(w)} values for {n} tasks")
+    results: list[Any] = [None] * n
+    if n == 0:
+        return results
+    from tqdm import tqdm
+
+    bar = tqdm(total=sum(w), desc=desc, unit=unit, file=sys.stderr, disable=not progress, dynamic_ncols=True)
+
+    def done(i: int, r: Any) -> None:
+        results[i] = r
+        bar.update(w[i])
+        if on_result is not None:
+            on_result(i, r)
+
+    try:
+        if scheduler is not None:
+            _run_dask(fn, tasks, scheduler, done)
+        elif (workers or default_workers()) == 1 or n == 1:
+            for i, t in enumerate(tasks):
+                done(i, fn(t))
+        else:
+            _run_pool(fn, tasks, min(workers or default_workers(), n), done)
+    finally:
+        bar.close()
+    return results
+
+
+def _run_pool(fn: Callable, tasks: Sequence, workers: int, done: Callable[[int, Any], None]) -> None:
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
+    try:
+        pending = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in finished:
+                i = pending.pop(f)
+                done(i, f.result())
+    finally:
+        # On an interruption, drop what has not started; running tasks finish in their workers.
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(fn: Callable, tasks: Sequence, scheduler: str, done: Callable[[int, Any], None]) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - distributed is a dependency of the venv
+        raise SweepError("--scheduler needs the 'distributed' package (dask.distributed)") from exc
+    try:
+        client = Client(scheduler, timeout="20s", set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise SweepError(f"scheduler {scheduler!r}: cannot connect: {exc}") from exc
+    try:
+        futures = client.map(fn, list(tasks), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for f, r in as_completed(futures, with_results=True):
+                done(index[f.key], r)
+        except BaseException:
+            client.cancel(futures)
+            raise
+    finally:
+        client.close()
