@@ -20,8 +20,10 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .params import MODELS, PRESETS, ParameterError, WalkerParams, load_params
+from .sweep import SweepError
 
-__all__ = ["main", "build_parser", "subcommand", "SUBCOMMANDS", "add_model_options", "model_from_args"]
+__all__ = ["main", "build_parser", "subcommand", "SUBCOMMANDS", "add_model_options", "model_from_args",
+           "add_sweep_options"]
 
 
 @dataclass(frozen=True)
@@ -216,6 +218,176 @@ def _write_trajectory(path: Path, s) -> None:
         raise ValueError(f"--out {path}: expected a .csv or .npz file name")
 
 
+# ----------------------------------------------------------------------------- sweeps
+
+def add_sweep_options(p: argparse.ArgumentParser) -> None:
+    """The options of the subcommands that run a sweep (basin, rough-terrain)."""
+    g = p.add_argument_group("sweep")
+    g.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 1 runs in this process)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on this Dask distributed scheduler (e.g. tcp://host:8786) instead of a local pool")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _range(name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text!r}")
+        return v
+    return parse
+
+
+def _configure_basin(p: argparse.ArgumentParser) -> None:
+    from .basin import DEFAULT_DQ1, DEFAULT_DQ2
+
+    p.add_argument("--angle", type=_range("--angle"), help="interleg angle of the slice, rad (default: the fixed point's)")
+    p.add_argument("--dq1", type=_range("--dq1"), nargs=2, metavar=("MIN", "MAX"), default=list(DEFAULT_DQ1),
+                   help="stance-leg rate range, rad/s (default: %(default)s)")
+    p.add_argument("--dq2", type=_range("--dq2"), nargs=2, metavar=("MIN", "MAX"), default=list(DEFAULT_DQ2),
+                   help="swing-leg rate range, rad/s (default: %(default)s)")
+    p.add_argument("--grid", type=int, nargs=2, metavar=("N1", "N2"), default=[50, 50],
+                   help="grid points along dq1 and dq2 (default: 50 50)")
+    p.add_argument("--max-steps", type=int, default=50,
+                   help="steps without a fall taken as walking forever (default 50; the thesis used 500)")
+    p.add_argument("--tol", type=float, default=1e-3,
+                   help="converged when the last two post-heel-strike states are this close (default 1e-3)")
+    p.add_argument("--policies", choices=("both", "ignore", "fall"), default="both",
+                   help="scuffing policies computed (default both, as in Fig. 3-6; --scuff is not used here)")
+    p.add_argument("--chunk", type=int, default=50, help="grid points per task")
+    p.add_argument("--out", type=Path, default=Path("basin.npz"), help="data file (NPZ), saved during the run")
+    p.add_argument("--png", type=Path, default=Path("basin.png"), help="figure (PNG)")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted run saved in --out")
+    add_sweep_options(p)
+
+
+@subcommand("basin", "slice of the basin of attraction over (dq1, dq2) at a fixed interleg angle", _configure_basin)
+def _run_basin(args: argparse.Namespace) -> int:
+    from .basin import compute_basin, plot_basin
+
+    params, config = model_from_args(args)
+    policies = ("ignore", "fall") if args.policies == "both" else (args.policies,)
+    try:
+        res = compute_basin(params, config, angle=args.angle, dq1=tuple(args.dq1), dq2=tuple(args.dq2),
+                            n=tuple(args.grid), max_steps=args.max_steps, tol=args.tol, policies=policies,
+                            workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+                            chunk=args.chunk, out=args.out, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"kw_walker basin: interrupted; partial data saved in {args.out}; continue with --resume",
+              file=sys.stderr)
+        return 130
+    plot_basin(res, args.png)
+    out = res.summary()
+    out.update(data=str(args.out), figure=str(args.png))
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"basin slice at interleg angle {res.angle:.6f} rad: {res.dq1.size} x {res.dq2.size} points, "
+          f"up to {res.max_steps} steps, converged within {res.tol:g}; {res.elapsed:.2f} s")
+    for pol, c in out["policies"].items():
+        print(f"  scuff {pol:<6}: {c['converged']} converged, {c['walked']} walked {res.max_steps} steps, "
+              f"{c['fell']} fell; basin area {c['basin_area']:.4f} (rad/s)^2")
+    print(f"data: {args.out}  figure: {args.png}")
+    return 0
+
+
+def _configure_rough(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--roughness", type=_range("--roughness"), nargs="+",
+                   default=[0.0, 0.0005, 0.001, 0.0015, 0.002, 0.003, 0.005, 0.0075, 0.01],
+                   help="standard deviations of the footstep heights, m (default: 0 to 0.01)")
+    p.add_argument("--trials", type=int, default=100, help="trials per roughness (default 100)")
+    p.add_argument("--cap", type=int, default=100, help="steps after which a trial stops walking (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the terrains (same seed, same result)")
+    p.add_argument("--chunk", type=int, default=25, help="trials per task")
+    p.add_argument("--png", type=Path, default=Path("rough_terrain.png"), help="figure (PNG)")
+    add_sweep_options(p)
+
+
+@subcommand("rough-terrain", "Monte Carlo of steps before a fall against terrain roughness", _configure_rough)
+def _run_rough(args: argparse.Namespace) -> int:
+    from .terrain_mc import plot_rough_terrain, rough_terrain
+
+    params, config = model_from_args(args)
+    res = rough_terrain(params, config, args.roughness, trials=args.trials, cap=args.cap, seed=args.seed,
+                        workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+                        chunk=args.chunk)
+    plot_rough_terrain(res, args.png)
+    if args.json:
+        out = res.as_dict()
+        out["figure"] = str(args.png)
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"steps before a fall ({args.trials} trials per roughness, cap {args.cap}, seed {args.seed}, "
+          f"scuff {config.scuff}):")
+    print(f"  {'sigma (mm)':>10} {'mean':>8} {'95 % CI':>19} {'at cap':>7} {'MFPT':>9}")
+    for s in res.stats:
+        mfpt = f"{s.mfpt:9.2f}" if math.isfinite(s.mfpt) else f"{'inf':>9}"
+        print(f"  {s.sigma * 1e3:10.3f} {s.mean_steps:8.2f} [{s.ci_low:8.2f}, {s.ci_high:8.2f}] "
+              f"{s.reached_cap:7d} {mfpt}")
+    print(f"figure: {args.png}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- plot
+
+def _configure_plot(p: argparse.ArgumentParser) -> None:
+    p.add_argument("kind", choices=("limit-cycle", "energy", "basin"),
+                   help="limit-cycle (Fig. 3-3), energy (Fig. 3-4), basin FILE (re-plot a basin NPZ, Fig. 3-6)")
+    p.add_argument("file", nargs="?", type=Path, help="basin: the NPZ written by 'kw_walker basin'")
+    p.add_argument("--out", type=Path, help="PNG file (default: <kind>.png)")
+    p.add_argument("--state", type=_state_arg, help="initial state (default: the fixed point)")
+    p.add_argument("--strides", type=int, default=1, help="limit-cycle: strides drawn (default 1)")
+    p.add_argument("--pair", choices=("inner", "outer"), default="outer",
+                   help="limit-cycle: the leg pair whose thigh is drawn (it swings first; default outer)")
+    p.add_argument("--duration", type=float, default=5.0, help="energy: seconds simulated (default 5)")
+    p.add_argument("--datum", choices=("initial", "stance"), default="initial",
+                   help="energy: potential energy relative to the initial stance foot or, as in the thesis, "
+                        "to the current one")
+
+
+@subcommand("plot", "figures: limit-cycle, energy, or a saved basin", _configure_plot)
+def _run_plot(args: argparse.Namespace) -> int:
+    from ..joints import LegPair
+    from .model import WalkerState
+
+    out_png = args.out or Path(f"{args.kind}.png")
+    if args.kind == "basin":
+        from .basin import BasinResult, plot_basin
+
+        if args.file is None:
+            raise ValueError("plot basin: give the NPZ file written by 'kw_walker basin'")
+        res = BasinResult.load(args.file)
+        plot_basin(res, out_png)
+        summary = res.summary()
+    else:
+        if args.file is not None:
+            raise ValueError(f"plot {args.kind}: takes no file argument (got {args.file})")
+        from . import plots
+
+        params, config = model_from_args(args)
+        state = None if args.state is None else WalkerState.from_mapping(args.state)
+        if args.kind == "limit-cycle":
+            if args.strides < 1:
+                raise ValueError("--strides must be >= 1")
+            cyc = plots.limit_cycle(params, config, state, strides=args.strides, pair=LegPair[args.pair.upper()])
+            plots.plot_limit_cycle(cyc, out_png)
+            summary = cyc.as_dict()
+        else:
+            tr = plots.energy_trace(params, config, state, duration=args.duration, datum=args.datum)
+            plots.plot_energy(tr, out_png)
+            summary = tr.as_dict()
+    summary["figure"] = str(out_png)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"figure: {out_png}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
@@ -236,7 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args))
-    except (ParameterError, ValueError) as exc:
+    except (ParameterError, ValueError, SweepError) as exc:
         print(f"kw_walker {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
