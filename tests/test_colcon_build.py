@@ -15,7 +15,7 @@ CONSOLE_SCRIPTS = {
     "kw_sim_node": ["kw_sim_node", "kw_walker"],
     "kw_controller_node": ["kw_controller_node", "kw_board_emulator"],
     "kw_mocap_node": ["kw_mocap_node", "kw_estimate"],
-    "kw_tools": ["kw_topic", "kw_record"],
+    "kw_tools": ["kw_topic", "kw_record", "kw_bringup"],
 }
 
 

@@ -21,6 +21,7 @@ setup(
         "console_scripts": [
             "kw_topic = kw_tools.topic:main",
             "kw_record = kw_tools.record:main",
+            "kw_bringup = kw_tools.bringup:main",
         ],
     },
 )

@@ -1,0 +1,414 @@
+"""kw_bringup: start the stack without launch files, one process per node, and watch it.
+
+    kw_bringup sim [--duration S]                 the simulator alone, passive knees
+    kw_bringup hil-serial [--duration S]          simulator (clutch knees) + board emulator + controller, serial link
+    kw_bringup hil-can [--duration S]             the same over CAN (python-can's serial interface on a socat pty pair)
+    kw_bringup mocap-replay FILE                  replay a Vicon export on /mocap/*
+    kw_bringup robot-serial PORT                  the controller on the real robot's board, serial
+    kw_bringup robot-can INTERFACE                the controller on the real robot's board, CAN (socketcan)
+
+Every node runs as its own process in one ROS domain (``--domain-id``, default: $ROS_DOMAIN_ID or
+0) with DDS discovery on this host (``--discovery SUBNET`` to reach other hosts). The script waits
+for each node's topics (``--timeout``), prints a one-line status (steps, falls, controller state,
+latency), and stops everything cleanly on Ctrl-C, at the end of ``--duration``, or when a node
+dies (then it exits 1, naming the node and its log). Each run leaves a folder (``--run-dir``,
+default ``runs/<time>-<profile>``) with one log per node, an MCAP recording of every topic (unless
+``--no-record``), and ``summary.json`` + ``summary.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+# How long a stopped node gets to exit on SIGINT before it is killed (s).
+STOP_TIMEOUT = 10.0
+STATUS_PERIOD = 0.5
+
+
+@dataclass
+class NodeSpec:
+    """One process of a profile: its name (and log), command, and a topic that shows it is up."""
+
+    name: str
+    command: list[str]
+    ready_topic: Optional[str]
+    parameters: dict[str, str] = field(default_factory=dict)
+
+    def argv(self) -> list[str]:
+        """The command line, with the node's ROS parameters."""
+        if not self.parameters:
+            return list(self.command)
+        ros_args = ["--ros-args"] + [a for k, v in self.parameters.items() for a in ("-p", f"{k}:={v}")]
+        return list(self.command) + ros_args
+
+
+class BringupError(RuntimeError):
+    """The stack could not be brought up or kept up; the message names the node and its log."""
+
+
+def _sim(clutch: bool) -> NodeSpec:
+    params = {"knee_mode": "clutch"} if clutch else {}
+    return NodeSpec("kw_sim_node", ["kw_sim_node"], "/walker/state", params)
+
+
+def _controller(params: dict[str, str]) -> NodeSpec:
+    return NodeSpec("kw_controller_node", ["kw_controller_node"], "/controller/state", params)
+
+
+def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpec], list[subprocess.Popen]]:
+    """The nodes of the chosen profile, and helper processes (a socat pty pair) started for it."""
+    helpers: list[subprocess.Popen] = []
+    if args.profile == "sim":
+        return [_sim(clutch=False)], helpers
+    if args.profile == "hil-serial":
+        port = run_dir / "board.pty"
+        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], "/board/clutch_state",
+                            {"link": "serial", "port_link": str(port)})
+        return [emulator, _controller({"board": "serial", "serial_port": str(port)}), _sim(clutch=True)], helpers
+    if args.profile == "hil-can":
+        # python-can's 'serial' interface carries CAN frames over a serial line: here a pty pair.
+        socat = shutil.which("socat")
+        if socat is None:
+            raise BringupError("hil-can needs socat for its pty pair (Debian: apt-get install socat)")
+        board_end, host_end = run_dir / "can_board.pty", run_dir / "can_host.pty"
+        helpers.append(subprocess.Popen([socat, f"pty,raw,echo=0,link={board_end}", f"pty,raw,echo=0,link={host_end}"],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 5.0
+        while not (board_end.exists() and host_end.exists()):
+            if time.monotonic() > deadline:
+                raise BringupError("socat did not make its pty pair within 5 s")
+            time.sleep(0.02)
+        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], "/board/clutch_state",
+                            {"link": "can", "can_interface": "serial", "can_channel": str(board_end)})
+        controller = _controller({"board": "can", "can_interface": "serial", "can_channel": str(host_end)})
+        return [emulator, controller, _sim(clutch=True)], helpers
+    if args.profile == "mocap-replay":
+        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", {"file": str(Path(args.target).resolve())})], helpers
+    if args.profile == "robot-serial":
+        return [_controller({"board": "serial", "serial_port": args.target})], helpers
+    if args.profile == "robot-can":
+        return [_controller({"board": "can", "can_interface": "socketcan", "can_channel": args.target})], helpers
+    raise BringupError(f"unknown profile {args.profile!r}")
+
+
+def apply_extra_parameters(nodes: list[NodeSpec], extra: Sequence[str]) -> None:
+    """Add ``NODE:NAME:=VALUE`` parameters to the named nodes; a bad one is an error naming it."""
+    by_name = {n.name: n for n in nodes}
+    for item in extra:
+        node_name, sep, assignment = item.partition(":")
+        name, sep2, value = assignment.partition(":=")
+        if not sep or not sep2 or not name:
+            raise BringupError(f"--param {item!r}: expected NODE:NAME:=VALUE, e.g. kw_sim_node:real_time_factor:=2.0")
+        if node_name not in by_name:
+            raise BringupError(f"--param {item!r}: no node {node_name!r} in this profile ({', '.join(by_name)})")
+        by_name[node_name].parameters[name] = value
+
+
+class Process:
+    """A started node: its process and its log."""
+
+    def __init__(self, spec: NodeSpec, env: dict[str, str], log_dir: Path) -> None:
+        """Start the node; its output goes to ``log_dir/<name>.log``."""
+        self.spec = spec
+        self.log_path = log_dir / f"{spec.name}.log"
+        self._log = open(self.log_path, "wb")
+        self.popen = subprocess.Popen(spec.argv(), env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def alive(self) -> bool:
+        """Whether the process still runs."""
+        return self.popen.poll() is None
+
+    def stop(self) -> int:
+        """SIGINT, then SIGKILL after ``STOP_TIMEOUT``; the exit code."""
+        if self.alive():
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._log.close()
+        return self.popen.returncode
+
+
+class Monitor:
+    """The bringup's own node: readiness of topics, and the live figures of the status line."""
+
+    def __init__(self) -> None:
+        """Create a hidden node subscribed to the light topics (events, controller state)."""
+        import rclpy
+        from kw_msgs.msg import ControllerState, GaitEvent
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+
+        self.rclpy = rclpy
+        # The bringup handles SIGINT itself: it must stop the nodes, not just its own node.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(f"_kw_bringup_{os.getpid()}", start_parameter_services=False)
+        self.GaitEvent = GaitEvent
+        self.heel_times: list[float] = []
+        self.falls: list[str] = []
+        self.controller: Optional[ControllerState] = None
+        self.latencies: list[float] = []
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(GaitEvent, "/walker/events", self._on_event, deep)
+        self.node.create_subscription(ControllerState, "/controller/state", self._on_controller, latched)
+
+    def _on_event(self, msg) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if msg.type == self.GaitEvent.HEEL_STRIKE:
+            self.heel_times.append(t)
+        elif msg.type == self.GaitEvent.FALL:
+            self.falls.append(msg.reason)
+
+    def _on_controller(self, msg) -> None:
+        if self.controller is None or msg.steps != self.controller.steps or msg.faults != self.controller.faults:
+            if math.isfinite(msg.last_latency):
+                self.latencies.append(msg.last_latency)
+        self.controller = msg
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, min(0.05, end - time.monotonic())))
+
+    def has_publisher(self, topic: str) -> bool:
+        """Whether some process publishes ``topic``."""
+        return self.node.count_publishers(topic) > 0
+
+    def status(self, elapsed: float) -> str:
+        """The one-line status."""
+        parts = [f"t {elapsed:6.1f} s", f"steps {len(self.heel_times):4d}", f"falls {len(self.falls)}"]
+        if self.controller is not None:
+            c = self.controller
+            parts += [f"controller state {c.fsm_state} {'armed' if c.armed else 'disarmed'}",
+                      f"link {'up' if c.link_up else 'DOWN'}", f"faults {c.faults}"]
+            if math.isfinite(c.last_latency):
+                parts.append(f"latency {c.last_latency * 1e3:.2f} ms")
+        return " | ".join(parts)
+
+    def close(self) -> None:
+        """Destroy the node and shut rclpy down."""
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def model_step_period() -> float:
+    """The step period of the model's fixed point (default parameters, accurate integrator), s."""
+    from kw_sim_node.walker.analysis import fixed_point
+    from kw_sim_node.walker.model import SimConfig
+    from kw_sim_node.walker.params import preset
+
+    return fixed_point(preset("default"), SimConfig()).period
+
+
+def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, recording: Optional[Path]) -> dict:
+    """The run's summary: steps, falls, step period against the model, controller latency."""
+    import numpy as np
+
+    summary: dict = {"profile": profile, "wall_time_s": round(elapsed, 3), "run_dir": str(run_dir),
+                     "steps": len(monitor.heel_times), "falls": len(monitor.falls), "fall_reasons": monitor.falls}
+    if profile in ("sim", "hil-serial", "hil-can"):
+        periods = np.diff(monitor.heel_times)
+        summary["step_period_s"] = float(np.mean(periods)) if periods.size else None
+        summary["model_step_period_s"] = model_step_period()
+        if periods.size:
+            summary["step_period_error"] = summary["step_period_s"] / summary["model_step_period_s"] - 1.0
+    if monitor.controller is not None:
+        lat = np.array(monitor.latencies)
+        summary["controller"] = {
+            "faults": int(monitor.controller.faults), "falls": int(monitor.controller.falls),
+            "steps": int(monitor.controller.steps), "bad_frames": int(monitor.controller.bad_frames),
+            "latency_median_ms": float(np.median(lat) * 1e3) if lat.size else None,
+            "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+        }
+    if recording is not None and recording.exists():
+        summary["recording"] = str(recording)
+        summary["plot"] = str(plot_recording(recording, run_dir / "summary.png"))
+    return summary
+
+
+def plot_recording(recording: Path, out: Path) -> Path:
+    """Joint angles, events and energy from a run's MCAP recording, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mcap_ros2.reader import read_ros2_messages
+
+    joints_t, joints, energy_t, energy, events = [], [], [], [], []
+    names: list[str] = []
+    for m in read_ros2_messages(str(recording), topics=["/joint_states", "/walker/state", "/walker/events"]):
+        msg = m.ros_msg
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if m.channel.topic == "/joint_states":
+            joints_t.append(t)
+            joints.append(list(msg.position))
+            names = list(msg.name)
+        elif m.channel.topic == "/walker/state":
+            energy_t.append(t)
+            energy.append((msg.kinetic_energy, msg.potential_energy, msg.total_energy))
+        else:
+            events.append((t, msg.type))
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    if joints:
+        for i, name in enumerate(names):
+            ax1.plot(joints_t, [j[i] for j in joints], label=name, lw=1)
+        ax1.legend(loc="upper right", fontsize=8)
+    ax1.set_ylabel("joint angle (rad)")
+    for t, kind in events:
+        ax1.axvline(t, color="k" if kind == 1 else "0.7", lw=0.5)
+    if energy:
+        for i, label in enumerate(("kinetic", "potential", "total")):
+            ax2.plot(energy_t, [e[i] for e in energy], label=label, lw=1)
+        ax2.legend(loc="upper right", fontsize=8)
+    ax2.set_ylabel("energy (J)")
+    ax2.set_xlabel("simulation time (s); grey lines: knee strikes, black: heel strikes")
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def format_summary(summary: dict) -> str:
+    """The summary as the few lines printed at the end."""
+    lines = [f"{summary['profile']}: {summary['steps']} steps, {summary['falls']} falls in {summary['wall_time_s']:.1f} s"]
+    if summary.get("step_period_s") is not None:
+        lines.append(f"step period {summary['step_period_s']:.6f} s, model fixed point {summary['model_step_period_s']:.6f} s "
+                     f"({summary['step_period_error'] * 100:+.3f} %)")
+    ctrl = summary.get("controller")
+    if ctrl:
+        lat = (f"latency median {ctrl['latency_median_ms']:.3f} ms, p99 {ctrl['latency_p99_ms']:.3f} ms"
+               if ctrl["latency_median_ms"] is not None else "no latency measured")
+        lines.append(f"controller: {ctrl['steps']} steps, {ctrl['faults']} faults, {ctrl['bad_frames']} bad frames, {lat}")
+    lines.append(f"run folder: {summary['run_dir']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Bring the profile up, watch it, stop it, and write the summary; the exit code."""
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(args.run_dir or Path("runs") / f"{stamp}-{args.profile}").resolve()
+    log_dir = run_dir / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=args.discovery,
+               PYTHONUNBUFFERED="1")
+    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE=args.discovery)
+
+    stop_requested = False
+
+    def request_stop(_signum, _frame) -> None:
+        nonlocal stop_requested
+        stop_requested = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    processes: list[Process] = []
+    helpers: list[subprocess.Popen] = []
+    monitor = Monitor()
+    recording = None if args.no_record else run_dir / "recording.mcap"
+    code = 0
+    start = time.monotonic()
+    try:
+        nodes, helpers = profile_nodes(args, run_dir)
+        apply_extra_parameters(nodes, args.param)
+        if recording is not None:
+            processes.append(Process(NodeSpec("kw_record", ["kw_record", "-a", "-o", str(recording)], None), env, log_dir))
+        for spec in nodes:
+            proc = Process(spec, env, log_dir)
+            processes.append(proc)
+            print(f"[bringup] started {spec.name}: {' '.join(spec.argv())}", flush=True)
+            if spec.ready_topic is not None:
+                deadline = time.monotonic() + args.timeout
+                while not monitor.has_publisher(spec.ready_topic):
+                    if not proc.alive():
+                        raise BringupError(f"{spec.name} exited with {proc.popen.returncode} while starting; see {proc.log_path}")
+                    if time.monotonic() > deadline:
+                        raise BringupError(f"{spec.name} did not come up: no {spec.ready_topic} within {args.timeout:g} s; "
+                                           f"see {proc.log_path}")
+                    if stop_requested:
+                        raise KeyboardInterrupt
+                    monitor.spin(0.05)
+        start = time.monotonic()
+        last_status = 0.0
+        interactive = sys.stdout.isatty()
+        while not stop_requested and (args.duration is None or time.monotonic() - start < args.duration):
+            monitor.spin(0.05)
+            for proc in processes:
+                if not proc.alive():
+                    raise BringupError(f"{proc.spec.name} died (exit code {proc.popen.returncode}); see {proc.log_path}")
+            now = time.monotonic()
+            if now - last_status >= (STATUS_PERIOD if interactive else 5.0):
+                line = monitor.status(now - start)
+                print(f"\r{line}" if interactive else line, end="" if interactive else "\n", flush=True)
+                last_status = now
+        if interactive:
+            print()
+    except BringupError as error:
+        print(f"\n[bringup] error: {error}", file=sys.stderr, flush=True)
+        code = 1
+    except KeyboardInterrupt:
+        pass
+    elapsed = time.monotonic() - start
+    monitor.spin(0.3)  # the last events on their way
+    for proc in reversed(processes):  # the recorder, started first, stops last
+        exit_code = proc.stop()
+        if exit_code not in (0, -signal.SIGINT) and code == 0:
+            print(f"[bringup] {proc.spec.name} exited with {exit_code}; see {proc.log_path}", file=sys.stderr)
+            code = 1
+    for helper in helpers:
+        helper.terminate()
+        helper.wait(5)
+    summary = summarise(monitor, args.profile, elapsed, run_dir, recording)
+    monitor.close()
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(format_summary(summary), flush=True)
+    return code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of kw_bringup."""
+    parser = argparse.ArgumentParser(prog="kw_bringup", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    parser.add_argument("profile", choices=["sim", "hil-serial", "hil-can", "mocap-replay", "robot-serial", "robot-can"])
+    parser.add_argument("target", nargs="?", help="mocap-replay: the Vicon CSV; robot-serial: the port; robot-can: the interface")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many s (default: run until Ctrl-C)")
+    parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
+                        help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID or 0)")
+    parser.add_argument("--discovery", choices=["LOCALHOST", "SUBNET"], default="LOCALHOST",
+                        help="ROS_AUTOMATIC_DISCOVERY_RANGE of every node (default LOCALHOST)")
+    parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                        help="an extra node parameter, e.g. kw_sim_node:real_time_factor:=2.0 (repeatable)")
+    parser.add_argument("--no-record", action="store_true", help="do not record the topics")
+    parser.add_argument("--run-dir", type=Path, default=None, help="the run folder (default runs/<time>-<profile>)")
+    parser.add_argument("--timeout", type=float, default=60.0, help="s to wait for each node's topics (default 60)")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of kw_bringup."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.profile in ("mocap-replay", "robot-serial", "robot-can") and not args.target:
+        parser.error(f"profile {args.profile} needs its target (see --help)")
+    if not 0 <= args.domain_id <= 232:
+        parser.error(f"--domain-id {args.domain_id}: expected 0..232")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
