@@ -13,19 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from kw_mocap_node.estimation import (
-    estimate_bounded,
-    estimate_llse,
-    estimate_weak,
-    parameter_vector,
-    relative_error,
-    swing_samples,
-)
+from kw_mocap_node.estimation import estimate, relative_error, swing_samples
 from kw_mocap_node.kinematics import differentiate, kinematics_from_file, planar_kinematics
 from kw_mocap_node.planar import default_skeleton_map, project
 from kw_mocap_node.synthetic import corrupt, simulate_walk, walk_markers, write_markers, write_synthetic_csv
 from kw_mocap_node.vicon import read_vicon_csv
 from kw_sim_node.walker.params import WalkerParams
+from kw_sim_node.walker.regressor import base_parameters
 
 
 def throughput(folder: Path, frames: int, extra_markers: int) -> None:
@@ -69,7 +63,7 @@ def table(folder: Path, seeds: int = 3) -> None:
     weak needs only the angles (no filter; 20 ms trimmed), so its rows have no cutoff.
     """
     p = WalkerParams()
-    a = parameter_vector(p)
+    a = base_parameters(p)
     noises = (0.0, 1e-5, 1e-4, 5e-4, 1e-3)
     settings = (("llse", 100.0, None), ("llse", 100.0, 10.0), ("llse", 100.0, 20.0), ("llse", 200.0, None),
                 ("llse", 200.0, 20.0), ("llse", 500.0, None), ("llse", 500.0, 40.0),
@@ -86,12 +80,7 @@ def table(folder: Path, seeds: int = 3) -> None:
                 write_synthetic_csv(path, rate=rate, duration=3.0, noise=noise, seed=seed)
                 kin = kinematics_from_file(str(path), cutoff=cutoff)
                 s = swing_samples(kin, margin=0.02 if cutoff is None else max(0.02, 0.5 / cutoff))
-                if method == "llse":
-                    est = estimate_llse(s, ms=p.ms, b1=p.b1, g=p.g)
-                elif method == "bounded":
-                    est = estimate_bounded(s, ms=p.ms, b1=p.b1, g=p.g)
-                else:
-                    est = estimate_weak(s, kin.rate, ms=p.ms, b1=p.b1, g=p.g)
+                est = estimate(method, s, kin.rate, ms=p.ms, b1=p.b1, g=p.g)
                 errs.append(relative_error(est.a, a))
             row.append(f"{np.mean(errs) * 100:.3g} %")
         print(f"| {method} | {rate:g} | {'none' if cutoff is None else f'{cutoff:g}'} | " + " | ".join(row) + " |", flush=True)

@@ -14,7 +14,8 @@ import pytest
 from harness import wait_until
 from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions
 from kw_sim_node.walker.params import WalkerParams
-from kw_mocap_node.estimation import parameter_vector, relative_error
+from kw_sim_node.walker.regressor import PARAMETER_NAMES, base_parameters
+from kw_mocap_node.estimation import relative_error
 from kw_mocap_node.synthetic import write_synthetic_csv
 
 pytestmark = pytest.mark.ros
@@ -125,8 +126,8 @@ def test_replay_parameters_and_estimate(processes, ros_client, tmp_path: Path) -
     req = EstimateParameters.Request(method="llse", fixed_ms=P.ms, fixed_b1=P.b1)
     resp = ros_client.call(cli, req, TIMEOUT)
     assert resp.success, resp.message
-    assert list(resp.parameter_names) == [f"a{i}" for i in range(1, 8)]
-    a = parameter_vector(P)
+    assert list(resp.parameter_names) == list(PARAMETER_NAMES[:7])
+    a = base_parameters(P)
     assert relative_error(np.array(list(resp.parameters) + [a[7], a[8]]), a) < 0.01
     assert len(resp.singular_values) == 7 and resp.condition_number >= 1.0
     full = resp.samples

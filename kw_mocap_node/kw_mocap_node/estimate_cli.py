@@ -12,15 +12,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from kw_mocap_node.estimation import (
-    THESIS_FIXED_B1,
-    THESIS_FIXED_MS,
-    compare_swing,
-    estimate_bounded,
-    estimate_llse,
-    estimate_weak,
-    swing_samples,
-)
+from kw_mocap_node.estimation import METHODS, THESIS_FIXED_B1, THESIS_FIXED_MS, compare_swing, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, kinematics_from_file
 from kw_mocap_node.planar import SkeletonMapError
 from kw_mocap_node.synthetic import write_synthetic_csv
@@ -33,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("estimate", help="estimate parameters from the swing phases of a trial")
     e.add_argument("csv")
     e.add_argument("--map", help="skeleton map YAML (default: the synthetic marker layout)")
-    e.add_argument("--method", choices=("llse", "bounded", "weak"), default="llse",
+    e.add_argument("--method", choices=METHODS, default="llse",
                    help="llse: the thesis's Eq. 4.4; bounded: physical parameters; weak: weak form, robust to noise")
     e.add_argument("--ms", type=float, default=THESIS_FIXED_MS, help="fixed shank mass, kg")
     e.add_argument("--b1", type=float, default=THESIS_FIXED_B1, help="fixed b1, m")
@@ -77,11 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if bad:
                 raise ValueError(f"--phases: {bad} out of range; the trial has {n} swing phases")
         samples = swing_samples(kin, margin=args.margin, phases=phases)
-        if args.method == "weak":
-            est = estimate_weak(samples, kin.rate, ms=args.ms, b1=args.b1, g=args.g)
-        else:
-            fit = estimate_llse if args.method == "llse" else estimate_bounded
-            est = fit(samples, ms=args.ms, b1=args.b1, g=args.g)
+        est = estimate(args.method, samples, kin.rate, ms=args.ms, b1=args.b1, g=args.g)
         print(f"{args.csv}: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.swing_phases())} swing phases, {len(kin.events)} events")
         print(est.summary())
         if args.compare:

@@ -22,8 +22,12 @@ integration by parts and only the angles and their first differences enter (the 
 :func:`weak_form_rows`); each of the three equations is normalised by the size of its terms;
 and the fit is on the five physical parameters within bounds.
 
-W and a(params) come from the model library's symbolic derivation, the single source of the
-equations (:mod:`kw_sim_node.walker.derivation`); the weak form's matrices are derived from W.
+W and a(params) are the model library's (:mod:`kw_sim_node.walker.regressor`, checked there
+against the symbolic derivation); the entries of ``a`` carry the library's names
+(:data:`~kw_sim_node.walker.regressor.PARAMETER_NAMES`: H11, H12, H13, G1, H22, H23, G2, H33, G3,
+the thesis's a1..a9). The weak form needs W split as d/dt P + R, which is derived symbolically
+from the library's derivation (:mod:`kw_sim_node.walker.derivation`), the single source of the
+equations; the tests check that split against the library's W.
 """
 from __future__ import annotations
 
@@ -35,15 +39,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from kw_sim_node.walker.params import WalkerParams
+from kw_sim_node.walker.regressor import PARAMETER_NAMES, base_parameters, reduced_regressor, regressor_matrix
 
 if TYPE_CHECKING:
     from kw_mocap_node.kinematics import PlanarKinematics
 
-PARAMETER_NAMES: tuple[str, ...] = tuple(f"a{i}" for i in range(1, 10))
-"""Names of the regressor's parameters, thesis order a1..a9."""
-
 ESTIMATED_NAMES: tuple[str, ...] = PARAMETER_NAMES[:7]
-"""The seven estimated with (ms, b1) fixed (Eq. 4.4)."""
+"""The seven entries of the library's parameter vector estimated with (ms, b1) fixed (Eq. 4.4)."""
 
 PHYSICAL_NAMES: tuple[str, ...] = ("a1", "a2", "b2", "mH", "mt")
 """Physical parameters fitted by :func:`estimate_bounded` (lengths m, masses kg)."""
@@ -53,31 +55,23 @@ THESIS_FIXED_MS = 0.1
 THESIS_FIXED_B1 = 0.25
 """m, the thesis's fixed b1."""
 
+METHODS: tuple[str, ...] = ("llse", "bounded", "weak")
+"""The estimators of :func:`estimate`: :func:`estimate_llse`, :func:`estimate_bounded`, :func:`estimate_weak`."""
 
-@cache
-def _functions() -> tuple[Callable, Callable]:
-    """Numeric W(q, dq, ddq) (3x9, per sample) and a(params) from the symbolic derivation."""
-    import sympy as sp
 
-    from kw_sim_node.walker.derivation import derive
+@dataclass(frozen=True)
+class PhysicalBounds:
+    """Bounds of the physical fits: every length in [lower, upper_length] m, every mass in [lower, upper_mass] kg."""
 
-    d = derive()
-    s = d.sym
-    entries = [sp.lambdify((s.q, s.dq, s.ddq), e, modules="numpy") for e in d.regressor]
-    a_fun = sp.lambdify((s.params,), d.base_parameters, modules="numpy")
+    lower: float = 1e-6
+    upper_length: float = 5.0
+    upper_mass: float = 100.0
 
-    def W(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
-        n = q.shape[0]
-        qt, dqt, ddqt = tuple(q.T), tuple(dq.T), tuple(ddq.T)
-        out = np.empty((n, 3, 9))
-        for k, f in enumerate(entries):
-            out[:, k // 9, k % 9] = np.broadcast_to(f(qt, dqt, ddqt), (n,))
-        return out
-
-    def a(params: np.ndarray) -> np.ndarray:
-        return np.asarray(a_fun(tuple(params)), dtype=float).reshape(9)
-
-    return W, a
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) for theta = (a1, a2, b2, mH, mt); ValueError unless 0 < lower < both uppers."""
+        if not 0 < self.lower < min(self.upper_length, self.upper_mass):
+            raise ValueError(f"PhysicalBounds: need 0 < lower < upper_length, upper_mass; got {self}")
+        return np.full(5, self.lower), np.array([self.upper_length] * 3 + [self.upper_mass] * 2)
 
 
 @cache
@@ -166,17 +160,6 @@ def equation_weights(rows: np.ndarray, a: np.ndarray) -> np.ndarray:
     return 1.0 / size
 
 
-def regressor(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
-    """The stacked regressor, shape (3 n, 9), rows ordered sample by sample (q1, q2, q3 rows)."""
-    q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
-    return _functions()[0](q, dq, ddq).reshape(-1, 9)
-
-
-def parameter_vector(params: WalkerParams) -> np.ndarray:
-    """The nine-vector a(params) of the regressor (thesis a1..a9)."""
-    return _functions()[1](params.as_array())
-
-
 @dataclass
 class Estimate:
     """Result of an estimation.
@@ -225,17 +208,18 @@ def _identifiability(A: np.ndarray, names: Sequence[str], rcond: float) -> tuple
     return sv, cond, tuple(bad)
 
 
-def _stack(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, int]:
-    Ws, n = [], 0
+def _stack(samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The samples with finite q, dq and ddq of all phases, stacked: (q, dq, ddq), (n, 3) each."""
+    kept: list[tuple[np.ndarray, ...]] = []
     for q, dq, ddq in samples:
         q, dq, ddq = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
         ok = np.isfinite(q).all(axis=1) & np.isfinite(dq).all(axis=1) & np.isfinite(ddq).all(axis=1)
         if ok.any():
-            Ws.append(regressor(q[ok], dq[ok], ddq[ok]))
-            n += int(ok.sum())
-    if not Ws:
+            kept.append((q[ok], dq[ok], ddq[ok]))
+    if not kept:
         raise ValueError("estimation: no sample with finite q, dq and ddq")
-    return np.vstack(Ws), n
+    q, dq, ddq = (np.concatenate(x) for x in zip(*kept))
+    return q, dq, ddq
 
 
 def estimate_llse(
@@ -252,10 +236,10 @@ def estimate_llse(
     """
     if ms <= 0 or b1 <= 0:
         raise ValueError(f"estimate_llse: fixed ms and b1 must be > 0, got ms={ms}, b1={b1}")
-    W, n = _stack(samples)
-    a8, a9 = ms * b1 * b1, ms * b1 * g
-    y = -(W[:, 7] * a8 + W[:, 8] * a9)
-    A = W[:, :7]
+    q, dq, ddq = _stack(samples)
+    n = q.shape[0]
+    W7, y = reduced_regressor(q, dq, ddq, ms, b1, g)
+    A, y = W7.reshape(-1, 7), y.ravel()
     # Column scaling makes lstsq's rank decision independent of the units of the columns.
     scale = np.linalg.norm(A, axis=0)
     scale[scale == 0] = 1.0
@@ -263,18 +247,18 @@ def estimate_llse(
     a7 = sol / scale
     r = A @ a7 - y
     sv, cond, bad = _identifiability(A, ESTIMATED_NAMES, rcond)
-    a = np.concatenate([a7, [a8, a9]])
+    a = np.concatenate([a7, [ms * b1 * b1, ms * b1 * g]])  # the known H33, G3 of reduced_regressor
     return Estimate("llse", ESTIMATED_NAMES, a7, a, float(r @ r), cond, sv, n, bad)
 
 
 def _a_of_physical(theta: np.ndarray, ms: float, b1: float, g: float) -> np.ndarray:
-    a1, a2, b2, mH, mt = theta
-    return _functions()[1](np.array([a1, b1, a2, b2, mH, mt, ms, g, 0.0]))
+    """The library's parameter vector of theta = (a1, a2, b2, mH, mt) with ms, b1, g given."""
+    a1, a2, b2, mH, mt = (float(x) for x in theta)
+    return base_parameters(WalkerParams(a1=a1, b1=b1, a2=a2, b2=b2, mH=mH, mt=mt, ms=ms, g=g))
 
 
 def _fit_physical(rows: np.ndarray, n: int, method: str, ms: float, b1: float, g: float,
-                  initial: WalkerParams | None, lower: float, upper_length: float, upper_mass: float,
-                  rcond: float, weighted: bool) -> Estimate:
+                  initial: WalkerParams | None, bounds: PhysicalBounds, rcond: float, weighted: bool) -> Estimate:
     """Bounded nonlinear least squares of ``rows`` (k, 3, 9) a(theta) = 0 over theta = (a1, a2, b2, mH, mt).
 
     ``weighted``: each equation normalised by :func:`equation_weights`, first at the start
@@ -283,8 +267,7 @@ def _fit_physical(rows: np.ndarray, n: int, method: str, ms: float, b1: float, g
     if ms <= 0 or b1 <= 0:
         raise ValueError(f"{method}: fixed ms and b1 must be > 0, got ms={ms}, b1={b1}")
     base = initial or WalkerParams()
-    lo = np.full(5, lower)
-    hi = np.array([upper_length] * 3 + [upper_mass] * 2)
+    lo, hi = bounds.arrays()
     starts = [np.clip(np.array([base.a1, base.a2, base.b2, base.mH, base.mt]), lo * 2, hi / 2)]
     # A second start scaled like the fixed pair: lengths by b1/b1_0, masses by ms/ms_0.
     ls_, ms_ = b1 / base.b1, ms / base.ms
@@ -326,20 +309,18 @@ def estimate_bounded(
     b1: float = THESIS_FIXED_B1,
     g: float = 9.81,
     initial: WalkerParams | None = None,
-    lower: float = 1e-6,
-    upper_length: float = 5.0,
-    upper_mass: float = 100.0,
+    bounds: PhysicalBounds = PhysicalBounds(),
     rcond: float = 1e-8,
 ) -> Estimate:
-    """Physically consistent estimate: a1, a2, b2 (m) and mH, mt (kg) within positive bounds.
+    """Physically consistent estimate: a1, a2, b2 (m) and mH, mt (kg) within positive ``bounds``.
 
     Minimises the same squared residual |W a(theta) - 0|^2 with ms and b1 fixed, by bounded
     nonlinear least squares (trust region reflective), from ``initial`` (default: the
     library's default parameters) and from those scaled to the fixed ms, b1.
     """
-    W, n = _stack(samples)
-    return _fit_physical(W.reshape(-1, 3, 9), n, "bounded", ms, b1, g, initial, lower, upper_length, upper_mass,
-                         rcond, weighted=False)
+    q, dq, ddq = _stack(samples)
+    return _fit_physical(regressor_matrix(q, dq, ddq), q.shape[0], "bounded", ms, b1, g, initial, bounds, rcond,
+                         weighted=False)
 
 
 DEFAULT_WEAK_WIDTH = 0.2
@@ -354,9 +335,7 @@ def estimate_weak(
     g: float = 9.81,
     width: float = DEFAULT_WEAK_WIDTH,
     initial: WalkerParams | None = None,
-    lower: float = 1e-6,
-    upper_length: float = 5.0,
-    upper_mass: float = 100.0,
+    bounds: PhysicalBounds = PhysicalBounds(),
     rcond: float = 1e-8,
 ) -> Estimate:
     """The noise-robust estimate: weak form, equations normalised, physical parameters bounded.
@@ -384,8 +363,23 @@ def estimate_weak(
     if not blocks:
         raise ValueError(f"estimate_weak: no stretch of a swing phase without gaps lasts the window of {width:g} s")
     rows = np.concatenate(blocks)
-    return _fit_physical(rows, rows.shape[0], "weak", ms, b1, g, initial, lower, upper_length, upper_mass,
-                         rcond, weighted=True)
+    return _fit_physical(rows, rows.shape[0], "weak", ms, b1, g, initial, bounds, rcond, weighted=True)
+
+
+def estimate(method: str, samples: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
+             ms: float = THESIS_FIXED_MS, b1: float = THESIS_FIXED_B1, g: float = 9.81) -> Estimate:
+    """The estimate of ``method`` (one of :data:`METHODS`) over ``samples`` (:func:`swing_samples`) at ``rate`` Hz.
+
+    ``llse`` and ``bounded`` use the samples' filtered derivatives, ``weak`` only their angles
+    (see :func:`estimate_weak`). ValueError for an unknown method, naming the choices.
+    """
+    if method == "llse":
+        return estimate_llse(samples, ms=ms, b1=b1, g=g)
+    if method == "bounded":
+        return estimate_bounded(samples, ms=ms, b1=b1, g=g)
+    if method == "weak":
+        return estimate_weak(samples, rate, ms=ms, b1=b1, g=g)
+    raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
 def relative_error(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -457,7 +451,11 @@ class SwingComparison:
 
 def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerParams | None = None,
                   min_frames: int = 5) -> SwingComparison:
-    """Simulate a swing phase from its first frame's (q, dq) and compare it with the data."""
+    """Simulate a swing phase from its first frame's (q, dq) with the model library and compare it with the data.
+
+    IndexError for a phase that does not exist; ValueError if the first frame has a gap or is a
+    state the model refuses (see :func:`kw_mocap_node.synthetic.simulate_walk`).
+    """
     from kw_mocap_node.synthetic import simulate_walk
 
     swings = kin.swing_phases(min_frames)
@@ -467,6 +465,9 @@ def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerP
     q0, dq0 = kin.model_q[ph.start], kin.model_dq[ph.start]
     if not (np.isfinite(q0).all() and np.isfinite(dq0).all()):
         raise ValueError(f"compare_swing: the first frame of swing phase {phase_index} has a gap")
+    # Right after a heel strike the knee is straight; marker noise can make it look slightly
+    # hyperextended (q3 > q2), a state the model refuses: start it straight instead.
+    q0 = np.array([q0[0], q0[1], min(q0[1], q0[2])])
     t = kin.time[ph.start:ph.stop] - kin.time[ph.start]
     duration = float(t[-1])
     sim = simulate_walk(params, y0=np.concatenate([q0, dq0]), duration=1.5 * duration + 2.0 / kin.rate,

@@ -38,14 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
-from kw_mocap_node.estimation import (
-    THESIS_FIXED_B1,
-    THESIS_FIXED_MS,
-    estimate_bounded,
-    estimate_llse,
-    estimate_weak,
-    swing_samples,
-)
+from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, default_skeleton_map, load_skeleton_map, project
 from kw_mocap_node.vicon.reader import ViconFormatError, read_vicon_csv
@@ -59,7 +52,6 @@ BATCH = 50
 """At most this many frames per tick when replaying as fast as possible (keeps the service responsive)."""
 WATCH_S = 0.25
 """Watch-folder poll period."""
-METHODS = ("llse", "bounded", "weak")
 
 
 @dataclass
@@ -288,10 +280,7 @@ class MocapNode(Node):
         if trial is None:
             response.message = "no export loaded yet"
             return response
-        method = request.method or "llse"
-        if method not in METHODS:
-            response.message = f"method: expected one of {', '.join(METHODS)}, got {method!r}"
-            return response
+        method = request.method or "llse"  # an unknown one is refused by estimate(), naming the choices
         ms = request.fixed_ms or THESIS_FIXED_MS
         b1 = request.fixed_b1 or THESIS_FIXED_B1
         kin = trial.kin
@@ -306,12 +295,7 @@ class MocapNode(Node):
             samples = swing_samples(kin, margin=0.02, interval=interval)
             if not samples:
                 raise ValueError(f"no swing phase inside the interval {interval[0] - t0:.3f}..{interval[1] - t0:.3f} s of {trial.path}")
-            if method == "llse":
-                est = estimate_llse(samples, ms=ms, b1=b1)
-            elif method == "bounded":
-                est = estimate_bounded(samples, ms=ms, b1=b1)
-            else:
-                est = estimate_weak(samples, kin.rate, ms=ms, b1=b1)
+            est = estimate(method, samples, kin.rate, ms=ms, b1=b1)
         except (ValueError, np.linalg.LinAlgError) as exc:
             response.message = f"estimation failed: {exc}"
             return response

@@ -105,18 +105,15 @@ def write_markers(
     write_vicon_csv(path, rate, markers=markers, decimals=decimals)
 
 
-THESIS_FIXED_POINT: tuple[float, ...] = (0.1877, -0.2884, -0.2884, -1.1014, -0.0399, -0.0399)
-"""The thesis's printed fixed point (q1, q2, q3, dq1, dq2, dq3) right after a heel strike."""
-
-
 @dataclass
 class SimulatedWalk:
     """A simulated walk sampled at a fixed rate.
 
-    ``q``, ``dq``, ``ddq``: (n, 3) model angles and their exact derivatives per sample;
-    ``unlocked``: (n,) True in the three-link phase; ``stance``: (n,) LegPair value;
-    ``foot``: (n, 2) stance-foot position (x forward, z up); ``events``: (time, kind) with
-    kind "knee_strike" or "heel_strike"; ``fell``: the walk ended in a fall.
+    ``q``, ``dq``: (n, 3) model angles and rates per sample (the library's dense output);
+    ``ddq``: (n, 3) their exact accelerations (the library's equations of motion at each sampled
+    state, in its phase); ``unlocked``: (n,) True in the three-link phase; ``stance``: (n,)
+    LegPair value; ``foot``: (n, 2) stance-foot position (x forward, z up); ``events``:
+    (time, kind) with kind "knee_strike" or "heel_strike"; ``fell``: the walk ended in a fall.
     """
 
     time: np.ndarray
@@ -131,9 +128,8 @@ class SimulatedWalk:
     fell: bool = False
 
     def hip(self) -> np.ndarray:
-        """(n, 2) hip position."""
-        L = self.params.L
-        return self.foot + L * np.column_stack([-np.sin(self.q[:, 0]), np.cos(self.q[:, 0])])
+        """(n, 2) hip position: the stance foot plus the library's hip point relative to it."""
+        return self.foot + _points(self.q, self.params, _HIP)
 
     def pair_angles(self) -> tuple[np.ndarray, np.ndarray]:
         """(inner, outer): (n, 2) thigh and shank angles of each pair."""
@@ -145,9 +141,41 @@ class SimulatedWalk:
         return np.where(inner_stands, st, sw), np.where(inner_stands, sw, st)
 
 
+_HIP, _SWING_FOOT = 2, 6
+"""Rows of the library's ``dynamics.point_kinematics``: the hip and the swing foot."""
+
+
+def _points(q: np.ndarray, params: "WalkerParams", row: int) -> np.ndarray:
+    """(n, 2) position of point ``row`` of ``dynamics.point_kinematics`` relative to the stance foot."""
+    from kw_sim_node.walker.dynamics import point_kinematics
+
+    pa = params.as_array()
+    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    return np.array([point_kinematics(np.ascontiguousarray(qi), pa)[0][row] for qi in q]).reshape(-1, 2)
+
+
+def thesis_fixed_point() -> np.ndarray:
+    """The thesis's printed fixed point (q1, q2, q3, dq1, dq2, dq3) right after a heel strike (knee straight)."""
+    from kw_sim_node.walker.analysis import PRINTED_FIXED_POINT
+
+    q1, q2, d1, d2 = PRINTED_FIXED_POINT
+    return np.array([q1, q2, q2, d1, d2, d2])
+
+
+def _accelerations(y: np.ndarray, unlocked: np.ndarray, params: "WalkerParams") -> np.ndarray:
+    """(n, 3) ddq of states y (n, 6) from the library's equations of motion of each sample's phase."""
+    from kw_sim_node.walker import dynamics as D
+
+    k = D.constants(params.as_array())
+    out = np.empty((y.shape[0], 3))
+    for i, (yi, free) in enumerate(zip(np.ascontiguousarray(y), unlocked)):
+        (D.accel_unlocked if free else D.accel_locked)(yi, k, out[i])
+    return out
+
+
 def simulate_walk(
     params: "WalkerParams | None" = None,
-    y0: Sequence[float] = THESIS_FIXED_POINT,
+    y0: Sequence[float] | None = None,
     duration: float = 2.0,
     rate: float = 1000.0,
     unlocked: bool = True,
@@ -156,94 +184,71 @@ def simulate_walk(
     rtol: float = 1e-12,
     atol: float = 1e-12,
 ) -> SimulatedWalk:
-    """Simulate the kneed walker from ``y0`` with the model library's equations and collision maps.
+    """Simulate the kneed walker from ``y0`` (default :func:`thesis_fixed_point`) with the model library.
 
-    Accurate integration (DOP853, events located to solver precision) of the unlocked and
-    locked phases; the knee strike when q3 - q2 crosses zero upwards, the heel strike when the
-    swing foot reaches the slope ahead of the stance foot in the locked phase. A bent-knee
-    landing or the hip below the feet ends the walk (``fell``). Samples at ``k / rate``.
+    The library's :class:`~kw_sim_node.walker.model.Walker` (accurate integrator with
+    tolerances ``rtol``/``atol``, events located to machine precision) is run one walking step
+    at a time, and its dense output sampled at ``k / rate`` (k = 0, 1, ...) up to ``duration``;
+    the pair ``stance`` (a LegPair value) stands first, with the knee free if ``unlocked``.
+    The walk ends at ``duration``, at a fall (``fell``; no samples after it) or, with
+    ``stop_at_knee_strike``, at the first knee strike. A state the library refuses (a
+    hyperextended knee, the hip at the ground, ...) raises its ValueError.
     """
-    from scipy.integrate import solve_ivp
-
-    from kw_sim_node.walker import dynamics as D
+    from kw_sim_node.joints import LegPair
+    from kw_sim_node.walker.model import EventType, Phase, SimConfig, Walker, WalkerState
     from kw_sim_node.walker.params import WalkerParams
 
-    p = params or WalkerParams()
-    pa = p.as_array()
-    k = D.constants(pa)
-    t_samples = np.arange(0.0, duration + 0.5 / rate, 1.0 / rate)
-    n = t_samples.size
-    Q = np.full((n, 3), np.nan)
-    DQ = np.full((n, 3), np.nan)
-    DDQ = np.full((n, 3), np.nan)
-    UNL = np.zeros(n, dtype=bool)
-    ST = np.zeros(n, dtype=np.int8)
-    FOOT = np.full((n, 2), np.nan)
+    if not (duration >= 0 and rate > 0):
+        raise ValueError(f"simulate_walk: need duration >= 0 s and rate > 0 Hz, got {duration}, {rate}")
+    y = thesis_fixed_point() if y0 is None else np.asarray(y0, dtype=float)
+    if y.shape != (6,):
+        raise ValueError(f"simulate_walk: y0 must be (q1, q2, q3, dq1, dq2, dq3), got shape {y.shape}")
+    walker = Walker(params or WalkerParams(), SimConfig(rtol=rtol, atol=atol),
+                    WalkerState(tuple(y[:3]), tuple(y[3:]), Phase.UNLOCKED if unlocked else Phase.LOCKED),
+                    stance=LegPair(stance))
+    grid = np.arange(0.0, duration + 0.5 / rate, 1.0 / rate)
+    grid = grid[grid <= duration + 1e-12]
+    chunks: list[tuple[np.ndarray, ...]] = []
     events: list[tuple[float, str]] = []
-    y = np.array(y0, dtype=float)
-    phase = D.UNLOCKED if unlocked else D.LOCKED
     foot = np.zeros(2)
-    t = 0.0
-    fell = False
-
-    def f(_t: float, yy: np.ndarray, ph: int) -> np.ndarray:
-        dy = np.empty(6)
-        D.rhs(ph, yy, k, dy)
-        return dy
-
-    def knee(_t: float, yy: np.ndarray, ph: int) -> float:
-        return yy[2] - yy[1]
-
-    knee.terminal, knee.direction = True, 1.0
-
-    def heel(_t: float, yy: np.ndarray, ph: int) -> float:
-        return D.foot_height(yy[:3], k)[0]
-
-    heel.terminal, heel.direction = True, -1.0
-
-    while t < duration - 1e-12:
-        evs = [knee] if phase == D.UNLOCKED else [heel]
-        sol = solve_ivp(f, (t, duration), y, method="DOP853", args=(phase,), events=evs,
-                        dense_output=True, rtol=rtol, atol=atol)
-        t_end = sol.t[-1]
-        mask = (t_samples >= t - 1e-12) & (t_samples <= t_end + 1e-12)
-        idx = np.flatnonzero(mask & np.isnan(Q[:, 0]))
-        for i in idx:
-            yi = sol.sol(t_samples[i])
-            if phase == D.LOCKED:
-                yi[2], yi[5] = yi[1], yi[4]
-            acc = np.empty(3)
-            (D.accel_unlocked if phase == D.UNLOCKED else D.accel_locked)(yi, k, acc)
-            Q[i], DQ[i], DDQ[i] = yi[:3], yi[3:], acc
-            UNL[i] = phase == D.UNLOCKED
-            ST[i] = stance
-            FOOT[i] = foot
-        if sol.status != 1:
+    done, fell = False, False
+    first = 0
+    while not done:
+        # One step per call keeps the dense output held by the walker short on long walks.
+        step_events = walker.run_steps(1, t_max=duration)
+        t_end = walker.time
+        for e in step_events:
+            if e.type is EventType.FALL:
+                fell, done, t_end = True, True, e.time
+            elif e.type in (EventType.KNEE_STRIKE, EventType.HEEL_STRIKE):
+                events.append((e.time, e.type.value))
+                if e.type is EventType.KNEE_STRIKE and stop_at_knee_strike:
+                    done, t_end = True, e.time
+                    break
+        stop = first + int(np.searchsorted(grid[first:], t_end + 1e-12, side="right"))
+        if stop > first:
+            s = walker.sample(grid[first:stop])
+            keep = np.array([ph in (Phase.UNLOCKED, Phase.LOCKED) for ph in s.phase])
+            chunks.append((s.t[keep], s.q[keep], s.dq[keep],
+                           np.array([ph is Phase.UNLOCKED for ph in s.phase])[keep],
+                           np.array([int(pair) for pair in s.stance], dtype=np.int8)[keep],
+                           np.tile(foot, (int(keep.sum()), 1))))
+            first = stop
+        heels = [e for e in step_events if e.type is EventType.HEEL_STRIKE]
+        if done or not heels or t_end >= duration - 1e-12:
             break
-        t = float(sol.t_events[0][0])
-        y = np.array(sol.y_events[0][0])
-        if phase == D.UNLOCKED:
-            y = D.knee_strike(y, pa)
-            phase = D.LOCKED
-            events.append((t, "knee_strike"))
-            if stop_at_knee_strike:
-                break
-        else:
-            if D.foot_height(y[:3], k)[1] <= 0.0:
-                fell = True
-                break
-            # The swing foot lands: it becomes the stance foot.
-            hip = foot + p.L * np.array([-np.sin(y[0]), np.cos(y[0])])
-            foot = hip + p.lt * np.array([np.sin(y[1]), -np.cos(y[1])]) + p.ls * np.array([np.sin(y[2]), -np.cos(y[2])])
-            y = D.heel_strike(y, pa)
-            phase = D.UNLOCKED
-            stance = 1 - stance
-            events.append((t, "heel_strike"))
-        if np.cos(y[0]) <= 0:
-            fell = True
-            break
-    keep = np.isfinite(Q[:, 0])
-    return SimulatedWalk(t_samples[keep], Q[keep], DQ[keep], DDQ[keep], UNL[keep], ST[keep], FOOT[keep], events, p, fell)
+        # The swing foot lands and becomes the stance foot (the core moves its foot the same way).
+        h = heels[-1]
+        foot = np.array(h.stance_foot) + _points(np.array(h.q_minus), walker.params, _SWING_FOOT)[0]
+    if chunks:
+        t, q, dq, unl, st, ft = (np.concatenate(c) for c in zip(*chunks))
+    else:
+        t, q, dq, unl, st, ft = (np.empty((0,) + shape) for shape in ((), (3,), (3,), (), (), (2,)))
+        unl, st = unl.astype(bool), st.astype(np.int8)
+    # The dense output carries q3 and dq3 on their own: make the locked knee exactly straight.
+    q[~unl, 2], dq[~unl, 2] = q[~unl, 1], dq[~unl, 1]
+    ddq = _accelerations(np.hstack([q, dq]), unl, walker.params)
+    return SimulatedWalk(t, q, dq, ddq, unl, st, ft, events, walker.params, fell)
 
 
 def walk_markers(

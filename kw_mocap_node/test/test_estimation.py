@@ -8,11 +8,11 @@ import pytest
 
 from kw_sim_node.walker.params import WalkerParams
 from kw_mocap_node import estimate_cli
+from kw_sim_node.walker.regressor import base_parameters, regressor_matrix
 from kw_mocap_node.estimation import (
     compare_swing,
     estimate_bounded,
     estimate_llse,
-    parameter_vector,
     relative_error,
     swing_samples,
 )
@@ -32,9 +32,9 @@ def _exact_samples(w) -> list:
     return [(w.q[u], w.dq[u], w.ddq[u])]
 
 
-def test_exact_derivatives_recover_the_parameter_vector(walk) -> None:
+def test_exact_derivatives_recover_the_base_parameters(walk) -> None:
     est = estimate_llse(_exact_samples(walk), ms=P.ms, b1=P.b1, g=P.g)
-    assert relative_error(est.a, parameter_vector(P)) < 1e-9
+    assert relative_error(est.a, base_parameters(P)) < 1e-9
     assert est.residual < 1e-20
     assert est.unidentified == ()
     assert est.singular_values.shape == (7,) and np.all(np.diff(est.singular_values) <= 0)
@@ -61,11 +61,11 @@ def test_pipeline_from_noise_free_csv_within_one_percent(tmp_path: Path) -> None
     write_synthetic_csv(path, rate=100.0, duration=3.0)
     kin = kinematics_from_file(str(path), cutoff=None)
     est = estimate_llse(swing_samples(kin, margin=0.02), ms=P.ms, b1=P.b1, g=P.g)
-    err = relative_error(est.a, parameter_vector(P))
+    err = relative_error(est.a, base_parameters(P))
     assert err < 0.01
     # The thesis's 10 Hz filter at 100 Hz smears the short swing phases: far worse.
     kin10 = kinematics_from_file(str(path), cutoff=10.0)
-    err10 = relative_error(estimate_llse(swing_samples(kin10, margin=0.02), ms=P.ms, b1=P.b1, g=P.g).a, parameter_vector(P))
+    err10 = relative_error(estimate_llse(swing_samples(kin10, margin=0.02), ms=P.ms, b1=P.b1, g=P.g).a, base_parameters(P))
     assert err10 > 10 * err
 
 
@@ -76,7 +76,7 @@ def test_error_grows_with_noise_and_bounded_stays_physical(tmp_path: Path) -> No
         write_synthetic_csv(path, rate=200.0, duration=3.0, noise=noise, seed=1)
         kin = kinematics_from_file(str(path), cutoff=40.0)
         s = swing_samples(kin, margin=0.05)
-        errs.append(relative_error(estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, parameter_vector(P)))
+        errs.append(relative_error(estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, base_parameters(P)))
         b = estimate_bounded(s, ms=P.ms, b1=P.b1, g=P.g)
         assert (b.parameters > 0).all()
     assert errs[0] < errs[1] < errs[2]
@@ -117,7 +117,7 @@ def test_cli_synth_estimate_and_bad_file(tmp_path: Path, capsys: pytest.CaptureF
 def test_weak_form_is_the_integrated_regressor(walk) -> None:
     """The weak-form rows equal the regressor integrated against the test function (by parts),
     vanish on the true parameter vector, and converge as O(h^4) with the rate."""
-    from kw_mocap_node.estimation import regressor, weak_form_rows
+    from kw_mocap_node.estimation import weak_form_rows
 
     fine = simulate_walk(P, duration=0.3, rate=2000.0)
     assert fine.unlocked.all()
@@ -125,11 +125,11 @@ def test_weak_form_is_the_integrated_regressor(walk) -> None:
     # Reference: integral of phi(t) W(q, dq, ddq) dt with the simulation's exact derivatives.
     m = int(round(0.2 * 2000.0)) + 1
     phi = np.sin(np.pi * np.linspace(0, 1, m)) ** 4
-    W = regressor(fine.q, fine.dq, fine.ddq).reshape(-1, 3, 9)
+    W = regressor_matrix(fine.q, fine.dq, fine.ddq)
     ref = np.array([np.tensordot(phi, W[a:a + m], 1) / 2000.0 for a in range(0, fine.q.shape[0] - m + 1, 100)])
     # dq by fourth-order central differences.
     np.testing.assert_allclose(rows, ref, atol=3e-5 * np.abs(ref).max())
-    a = parameter_vector(P)
+    a = base_parameters(P)
     err = {}
     for rate in (100.0, 200.0):
         w = simulate_walk(P, duration=0.3, rate=rate)
@@ -143,7 +143,7 @@ def test_weak_estimate_grows_smoothly_with_noise_where_llse_collapses(tmp_path: 
     noise and degrades gradually to 1 mm; the thesis's LLSE is already off by more than half at 0.1 mm."""
     from kw_mocap_node.estimation import estimate_weak
 
-    truth = parameter_vector(P)
+    truth = base_parameters(P)
     errs, llse = [], []
     for noise in (0.0, 1e-4, 5e-4, 1e-3):
         path = tmp_path / f"n{noise}.csv"
@@ -159,3 +159,47 @@ def test_weak_estimate_grows_smoothly_with_noise_where_llse_collapses(tmp_path: 
     assert llse[1] > 0.5
     with pytest.raises(ValueError, match="window"):
         estimate_weak([(kin.model_q[:5], None, None)], kin.rate)
+
+
+def test_weak_split_of_the_derivation_agrees_with_the_library_regressor() -> None:
+    """W(q, dq, ddq) = d/dt P(q, dq) + R(q, dq): the symbolic split against the library's W,
+    d/dt P taken numerically along (dq, ddq) at random states."""
+    from kw_mocap_node.estimation import _weak_functions
+
+    fP, fR = _weak_functions()
+    rng = np.random.default_rng(3)
+    q, dq, ddq = rng.uniform(-0.6, 0.6, (20, 3)), rng.uniform(-2, 2, (20, 3)), rng.uniform(-10, 10, (20, 3))
+    h = 1e-6
+    dP = (fP(q + h * dq, dq + h * ddq) - fP(q - h * dq, dq - h * ddq)) / (2 * h)
+    W = regressor_matrix(q, dq, ddq)
+    np.testing.assert_allclose(dP + fR(q, dq), W, atol=1e-7 * np.abs(W).max())
+    # P is the momentum part, linear in the rates and free of gravity: W(q, 0, dq) without the sin q columns.
+    grav = [3, 6, 8]
+    Wm = regressor_matrix(q, np.zeros_like(dq), dq)
+    Wm[:, :, grav] = 0.0
+    np.testing.assert_allclose(fP(q, dq), Wm, atol=1e-12)
+
+
+def test_estimate_dispatches_by_name_and_names_the_library_parameters(walk) -> None:
+    from kw_sim_node.walker.regressor import PARAMETER_NAMES
+    from kw_mocap_node.estimation import METHODS, estimate
+
+    s = _exact_samples(walk)
+    est = estimate("llse", s, 200.0, ms=P.ms, b1=P.b1, g=P.g)
+    assert est.names == PARAMETER_NAMES[:7] and est.method == "llse"
+    np.testing.assert_allclose(est.a, estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, rtol=0, atol=0)
+    assert estimate("bounded", s, 200.0, ms=P.ms, b1=P.b1, g=P.g).names == ("a1", "a2", "b2", "mH", "mt")
+    assert METHODS == ("llse", "bounded", "weak")
+    with pytest.raises(ValueError, match="expected one of llse, bounded, weak, got 'lsq'"):
+        estimate("lsq", s, 200.0)
+
+
+def test_swing_comparison_starts_a_seemingly_hyperextended_knee_straight(tmp_path: Path) -> None:
+    path = tmp_path / "walk.csv"
+    write_synthetic_csv(path, rate=200.0, duration=1.0)
+    kin = kinematics_from_file(str(path), cutoff=None)
+    start = kin.swing_phases()[0].start
+    kin.model_q[start, 2] = kin.model_q[start, 1] + 1e-5  # as marker noise may show it
+    cmp = compare_swing(kin, 0, P)
+    assert (cmp.rms < 1e-3).all()
+    assert cmp.simulated[0, 2] == kin.model_q[start, 1]
