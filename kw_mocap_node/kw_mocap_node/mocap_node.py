@@ -23,21 +23,19 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
+from kw_sim_node.node_support import spin_node
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, default_skeleton_map, load_skeleton_map, project
@@ -312,23 +310,7 @@ class MocapNode(Node):
 
 def main(args: Optional[list[str]] = None) -> int:
     """Run the node until SIGINT or external shutdown (exit 0); a bad start-up parameter exits 2."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MocapNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (SkeletonMapError, OSError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(MocapNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":
