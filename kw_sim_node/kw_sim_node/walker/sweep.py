@@ -55,7 +55,7 @@ def _context() -> mp.context.BaseContext:
 def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None = None,
               scheduler: str | None = None, progress: bool = False, desc: str = "sweep",
               weights: Sequence[int] | None = None, unit: str = "task",
-              on_result: Callable[[int, R], None] | None = None) -> list[R]:
+              on_result: Callable[[int, R], None] | None = None, connect_timeout: float = 20.0) -> list[R]:
     """Run ``fn(task)`` for every task and return the results in task order.
 
     ``workers``: local processes (None: one per core; 1: in this process); with ``scheduler``
@@ -63,7 +63,8 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
     ignored. ``progress`` shows a tqdm bar on stderr counting ``weights`` (default 1 per task)
     in ``unit``. ``on_result(index, result)`` is called in this process as each task finishes
     (completion order), e.g. to save partial data; an exception from it (KeyboardInterrupt too)
-    cancels the remaining tasks and propagates.
+    cancels the remaining tasks and propagates. ``connect_timeout``: seconds to reach the scheduler
+    before a SweepError.
     """
     if workers is not None and workers < 1:
         raise SweepError(f"workers must be >= 1, got {workers}")
@@ -86,7 +87,7 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
 
     try:
         if scheduler is not None:
-            _run_dask(fn, tasks, scheduler, done)
+            _run_dask(fn, tasks, scheduler, done, connect_timeout)
         elif (workers or default_workers()) == 1 or n == 1:
             for i, t in enumerate(tasks):
                 done(i, fn(t))
@@ -111,20 +112,21 @@ def _run_pool(fn: Callable, tasks: Sequence, workers: int, done: Callable[[int, 
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_dask(fn: Callable, tasks: Sequence, scheduler: str, done: Callable[[int, Any], None]) -> None:
+def _run_dask(fn: Callable, tasks: Sequence, scheduler: str, done: Callable[[int, Any], None],
+              connect_timeout: float) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:  # pragma: no cover - distributed is a dependency of the venv
         raise SweepError("--scheduler needs the 'distributed' package (dask.distributed)") from exc
     try:
-        client = Client(scheduler, timeout="20s", set_as_default=False)
+        client = Client(scheduler, timeout=f"{connect_timeout}s", set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise SweepError(f"scheduler {scheduler!r}: cannot connect: {exc}") from exc
     try:
         futures = client.map(fn, list(tasks), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         try:
-            for f, r in as_completed(futures, with_results=True):
+            for f, r in as_completed(futures, loop=client.loop, with_results=True):
                 done(index[f.key], r)
         except BaseException:
             client.cancel(futures)
