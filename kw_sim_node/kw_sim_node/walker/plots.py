@@ -70,7 +70,7 @@ def limit_cycle(params: WalkerParams, config: SimConfig, state: WalkerState | No
     ev_t = np.array([e.time for e in events])
     times = np.arange(0.0, w.time, 1.0 / rate_hz)
     times = times[np.min(np.abs(times[:, None] - ev_t[None, :]), axis=1) > 1e-9] if ev_t.size else times
-    s = w.sample(np.append(times, w.time))
+    s = w.sample(times)  # the end point is the last heel strike's post-collision state, added below
     rows = [(t, 1, *_leg(s.q[i], s.dq[i], s.stance[i] is pair)) for i, t in enumerate(s.t)]
     jumps = []
     for e in events:
