@@ -6,6 +6,8 @@ the four legs (outer left/right, inner left/right) at their lateral offsets, nam
 reads this layout. The walk is drawn in its own plane (x forward, z up), then turned about the
 vertical by ``plane_rotation`` and moved to ``origin``, as a trial in a lab would be.
 Noise (Gaussian, per coordinate) and gaps (runs of empty cells) are optional and seeded.
+The walk itself is the model library's: :func:`simulate_walk` samples a
+:class:`kw_sim_node.walker.model.Walker` and takes the accelerations from its equations of motion.
 """
 from __future__ import annotations
 
