@@ -44,6 +44,9 @@ class NodeSpec:
     command: list[str]
     ready_topic: Optional[str]
     parameters: dict[str, str] = field(default_factory=dict)
+    # Parameters set through the node's parameter service once it is up and its topics have
+    # subscribers (the recorder), e.g. the file a replay starts with: nothing is published unseen.
+    late_parameters: dict[str, str] = field(default_factory=dict)
 
     def argv(self) -> list[str]:
         """The command line, with the node's ROS parameters."""
@@ -94,7 +97,10 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
         controller = _controller({"board": "can", "can_interface": "serial", "can_channel": str(host_end)})
         return [emulator, controller, _sim(clutch=True)], helpers
     if args.profile == "mocap-replay":
-        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", {"file": str(Path(args.target).resolve())})], helpers
+        export = Path(args.target).resolve()
+        if not export.is_file():
+            raise BringupError(f"mocap-replay: no file {export}")
+        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", late_parameters={"file": str(export)})], helpers
     if args.profile == "robot-serial":
         return [_controller({"board": "serial", "serial_port": args.target})], helpers
     if args.profile == "robot-can":
@@ -189,6 +195,34 @@ class Monitor:
     def has_publisher(self, topic: str) -> bool:
         """Whether some process publishes ``topic``."""
         return self.node.count_publishers(topic) > 0
+
+    def has_subscriber(self, topic: str) -> bool:
+        """Whether some process other than this one subscribes to ``topic``."""
+        return any(info.node_name != self.node.get_name() for info in self.node.get_subscriptions_info_by_topic(topic))
+
+    def set_parameters(self, node_name: str, values: dict[str, str], timeout: float) -> None:
+        """Set string parameters of a node through its parameter service; BringupError if refused."""
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise BringupError(f"{node_name}: its parameter service did not come up within {timeout:g} s")
+            self.spin(0.05)
+        request = SetParameters.Request(parameters=[
+            Parameter(name=k, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v))
+            for k, v in values.items()])
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise BringupError(f"{node_name}: no answer from its parameter service within {timeout:g} s")
+            self.spin(0.05)
+        for (name, value), result in zip(values.items(), future.result().results):
+            if not result.successful:
+                raise BringupError(f"{node_name} refused {name}:={value}: {result.reason}")
+        self.node.destroy_client(client)
 
     def status(self, elapsed: float) -> str:
         """The one-line status."""
@@ -343,6 +377,14 @@ def run(args: argparse.Namespace) -> int:
                     if stop_requested:
                         raise KeyboardInterrupt
                     monitor.spin(0.05)
+            if spec.late_parameters:
+                if recording is not None:
+                    deadline = time.monotonic() + args.timeout
+                    while not monitor.has_subscriber(spec.ready_topic):
+                        if time.monotonic() > deadline:
+                            raise BringupError(f"the recorder did not subscribe to {spec.ready_topic} within {args.timeout:g} s")
+                        monitor.spin(0.05)
+                monitor.set_parameters(spec.name, spec.late_parameters, args.timeout)
         start = time.monotonic()
         last_status = 0.0
         interactive = sys.stdout.isatty()

@@ -1,0 +1,93 @@
+"""kw_bringup as a user runs it: each simulated profile for a few seconds, its summary and its
+recording; and a node that dies makes the bringup exit non-zero, naming it."""
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import signal
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from harness import wait_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def _recorded_topics(path: Path) -> dict[str, int]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    counts = summary.statistics.channel_message_counts
+    return {channel.topic: counts.get(cid, 0) for cid, channel in summary.channels.items()}
+
+
+@pytest.mark.parametrize("profile", ["sim", "hil-serial", "hil-can"])
+def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, profile):
+    if profile == "hil-can" and shutil.which("socat") is None:
+        pytest.skip("hil-can needs socat (apt-get install socat); not on this machine")
+    run_dir = tmp_path / "run"
+    result = processes.run("kw_bringup", profile, "--duration", "8", "--run-dir", str(run_dir), timeout=180)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    summary = _summary(run_dir)
+    assert summary["profile"] == profile
+    assert summary["steps"] >= 8 and summary["falls"] == 0, summary
+    assert abs(summary["step_period_error"]) < 0.01, summary
+    assert f"{summary['steps']} steps, 0 falls" in result.stdout
+    if profile != "sim":
+        controller = summary["controller"]
+        assert controller["faults"] == 0 and controller["latency_median_ms"] is not None
+        assert controller["steps"] >= summary["steps"] - 1
+    logs = {p.name for p in (run_dir / "logs").iterdir()}
+    expected = {"kw_sim_node.log", "kw_record.log"} | ({"kw_board_emulator.log", "kw_controller_node.log"} if profile != "sim" else set())
+    assert expected <= logs
+    topics = _recorded_topics(run_dir / "recording.mcap")
+    assert topics.get("/joint_states", 0) >= 5000 and topics.get("/walker/events", 0) >= 16
+    if profile != "sim":
+        assert topics.get("/board/clutch_state", 0) >= 8 and topics.get("/controller/clutch_command", 0) >= 8
+    assert (run_dir / "summary.png").stat().st_size > 10_000
+
+
+def test_mocap_replay_profile(processes, tmp_path):
+    export = tmp_path / "trial.csv"
+    made = processes.run("kw_estimate", "synth", str(export), "--rate", "100", "--duration", "2")
+    assert made.returncode == 0, made.stderr
+    frames = sum(1 for line in export.read_text().splitlines() if re.match(r"^\d+,", line))
+    run_dir = tmp_path / "run"
+    result = processes.run("kw_bringup", "mocap-replay", str(export), "--duration", "4", "--run-dir", str(run_dir), timeout=120)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    topics = _recorded_topics(run_dir / "recording.mcap")
+    assert topics.get("/mocap/planar") == frames and topics.get("/mocap/joint_states") == frames
+
+
+def test_a_node_that_dies_stops_the_stack_and_is_named(processes, tmp_path):
+    run_dir = tmp_path / "run"
+    bringup = processes.start("kw_bringup", "kw_bringup", "hil-serial", "--run-dir", str(run_dir), "--no-record")
+    wait_until(lambda: "link up" in bringup.log() or not bringup.running(), 120.0, "the stack to come up")
+    assert bringup.running(), bringup.log()
+
+    def emulator() -> psutil.Process | None:
+        for child in psutil.Process(bringup.process.pid).children(recursive=True):
+            if any("kw_board_emulator" in part for part in child.cmdline()):
+                return child
+        return None
+
+    victim = emulator()
+    assert victim is not None
+    victim.send_signal(signal.SIGTERM)
+    wait_until(lambda: not bringup.running(), 60.0, "the bringup to stop")
+    code = bringup.stop()
+    assert code != 0
+    log = bringup.log()
+    assert "kw_board_emulator died" in log and str(run_dir / "logs" / "kw_board_emulator.log") in log
+    # Everything it started is gone.
+    time.sleep(0.5)
+    assert not [p for p in psutil.process_iter(["cmdline"]) if str(run_dir) in " ".join(p.info["cmdline"] or [])]
