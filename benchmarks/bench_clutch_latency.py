@@ -22,7 +22,7 @@ Not in a private network namespace already, it re-runs itself in one (``unshare 
 only, multicast on), so that nothing leaves the host and ``udp_multicast`` works.
 
 Usage: python benchmarks/bench_clutch_latency.py [--n 400] [--steps 50] [--delays 0,0.05,...]
-       [--plot clutch_delay_sweep.png] [--no-sweep] [--no-latency]
+       [--refine 3] [--plot clutch_delay_sweep.png] [--no-sweep] [--no-latency]
 """
 from __future__ import annotations
 
@@ -136,21 +136,38 @@ def latency_table(n: int, tmp: Path) -> None:
         print(f"can: not measured ({private_netns_reason()})")
 
 
-def sweep(delays: list[float], steps: int, tmp: Path, plot: Path) -> None:
-    """Run the delay sweep, print it, and plot it to ``plot``."""
-    walked = []
+def sweep(delays: list[float], steps: int, refine: int, tmp: Path, plot: Path) -> None:
+    """Run the delay sweep (the grid, then ``refine`` bisections between the largest delay that
+    walked and the smallest that fell), print it, and plot it to ``plot``."""
+    results: dict[float, int] = {}
     print(f"clutch delay sweep (serial board, real time, up to {steps} steps)")
-    for i, d in enumerate(delays):
-        walked.append(walk_trial(d, steps, tmp / f"delay{i}"))
-        print(f"  clutch_delay {d * 1e3:7.1f} ms: {walked[-1]:3d} steps" + ("" if walked[-1] >= steps else " (fell)"),
+
+    def trial(d: float) -> bool:
+        results[d] = walk_trial(d, steps, tmp / f"delay{len(results)}")
+        print(f"  clutch_delay {d * 1e3:7.1f} ms: {results[d]:3d} steps" + ("" if results[d] >= steps else " (fell)"),
               flush=True)
-    ok = [d for d, s in zip(delays, walked) if s >= steps]
-    first_fail = next((d for d, s in zip(delays, walked) if s < steps), None)
-    below = [d for d in ok if first_fail is None or d < first_fail]
+        return results[d] >= steps
+
+    for d in delays:
+        trial(d)
+    first_fail = next((d for d in sorted(results) if results[d] < steps), None)
+    below = [d for d in sorted(results) if results[d] >= steps and (first_fail is None or d < first_fail)]
+    if below and first_fail is not None:
+        lo, hi = max(below), first_fail
+        for _ in range(refine):
+            mid = 0.5 * (lo + hi)
+            if trial(mid):
+                lo = mid
+            else:
+                hi = mid
+        below.append(lo)
+        first_fail = hi
     print(f"largest delay walking {steps} steps: {max(below) * 1e3:.1f} ms" if below else
           f"no delay walked {steps} steps")
     if first_fail is not None:
         print(f"smallest delay that fell: {first_fail * 1e3:.1f} ms")
+    delays = sorted(results)
+    walked = [results[d] for d in delays]
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,6 +191,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=50, help="steps a walk must reach")
     ap.add_argument("--delays", default="0,0.025,0.05,0.075,0.1,0.125,0.15,0.175,0.2,0.25",
                     help="clutch delays to try, s, comma separated")
+    ap.add_argument("--refine", type=int, default=3, help="bisections after the grid")
     ap.add_argument("--plot", type=Path, default=Path("clutch_delay_sweep.png"))
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--no-latency", action="store_true")
@@ -188,7 +206,7 @@ def main() -> None:
         if not args.no_latency:
             latency_table(args.n, Path(tmp))
         if not args.no_sweep:
-            sweep([float(x) for x in args.delays.split(",")], args.steps, Path(tmp), args.plot.resolve())
+            sweep([float(x) for x in args.delays.split(",")], args.steps, args.refine, Path(tmp), args.plot.resolve())
 
 
 if __name__ == "__main__":

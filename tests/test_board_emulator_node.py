@@ -29,17 +29,6 @@ def drain(events: "queue.Queue", kind: type, n: int, timeout: float = TIMEOUT) -
     return out
 
 
-def set_emulator_parameter(watch: Watch, name: str, value):
-    """Set one parameter of kw_board_emulator; return the SetParametersResult."""
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-
-    client = watch.client.node.create_client(SetParameters, "/kw_board_emulator/set_parameters")
-    req = SetParameters.Request()
-    req.parameters = [Parameter(name, value=value).to_parameter_msg()]
-    return watch.client.call(client, req).results[0]
-
-
 def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
     """Switch events in over ROS come out as board frames; commands in over the pty come out as
     clutch states; fault parameters apply at run time, bad ones are refused; SIGINT exits 0 and
@@ -77,9 +66,9 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
 
         # Bad fault values are refused with the reason; a good clutch delay shows in the ack time.
         for name, value in (("loss", 2.0), ("clutch_delay", -0.1), ("link", "can")):
-            result = set_emulator_parameter(watch, name, value)
+            result = watch.set_parameter(name, value, node="kw_board_emulator")
             assert not result.successful and result.reason, (name, value)
-        assert set_emulator_parameter(watch, "clutch_delay", 0.3).successful
+        assert watch.set_parameter("clutch_delay", 0.3, node="kw_board_emulator").successful
         seq = adapter.send_clutch_command(ClutchCommand(inner=True, outer=False))
         ack = drain(events, AckReceived, 1)[0]
         assert ack.ack.acked_seq == seq and 0.3 <= ack.rtt_s < 0.3 + 5.0
@@ -87,10 +76,10 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
 
         # Every board frame corrupted: the adapter counts bad frames and loses the link; then back.
         bad_before = adapter.stats.bad_frames
-        assert set_emulator_parameter(watch, "corruption", 1.0).successful
+        assert watch.set_parameter("corruption", 1.0, node="kw_board_emulator").successful
         drain(events, LinkChanged, 1)
         assert not adapter.link_up and adapter.stats.bad_frames > bad_before
-        assert set_emulator_parameter(watch, "corruption", 0.0).successful
+        assert watch.set_parameter("corruption", 0.0, node="kw_board_emulator").successful
         assert adapter.wait_link(TIMEOUT)
     # The host is gone: the board engages both clutches by itself.
     watch.wait_clutches((True, True), "the board's own safe state after the host stopped")

@@ -67,8 +67,8 @@ class Watch:
         self._switch_cls = SwitchEvent
         self.trigger = {name: node.create_client(Trigger, f"/controller/{name}") for name in ("arm", "disarm", "reset")}
         self._trigger_req = Trigger.Request
-        self.set_params = node.create_client(SetParameters, "/kw_controller_node/set_parameters")
-        self._set_req = SetParameters.Request
+        self._set_srv = SetParameters
+        self._set_clients: dict = {}
         self.seq = 0
 
     @property
@@ -114,13 +114,15 @@ class Watch:
         """Call /controller/<name> (std_srvs/Trigger)."""
         return self.client.call(self.trigger[name], self._trigger_req())
 
-    def set_parameter(self, name: str, value):
-        """Set one parameter of the controller; return the SetParametersResult."""
+    def set_parameter(self, name: str, value, node: str = "kw_controller_node"):
+        """Set one parameter of ``node``; return the SetParametersResult."""
         from rclpy.parameter import Parameter
 
-        req = self._set_req()
+        if node not in self._set_clients:
+            self._set_clients[node] = self.client.node.create_client(self._set_srv, f"/{node}/set_parameters")
+        req = self._set_srv.Request()
         req.parameters = [Parameter(name, value=value).to_parameter_msg()]
-        return self.client.call(self.set_params, req).results[0]
+        return self.client.call(self._set_clients[node], req).results[0]
 
     def status(self, name: str):
         """The last diagnostic status named ``kw_controller_node: <name>``."""
@@ -336,6 +338,16 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     assert watch.state.fsm_state == FALLEN  # still latched: an operator resets
     assert watch.call("reset").success and watch.call("arm").success
     watch.wait_clutches(START_CLUTCHES, "armed again")
+
+    # A burst of corrupted frames from the board: counted, the node goes on.
+    assert watch.set_parameter("corruption", 0.5, node="kw_board_emulator").successful
+    watch.until(lambda: watch.state.bad_frames >= 5, "bad frames counted by the controller")
+    assert watch.set_parameter("corruption", 0.0, node="kw_board_emulator").successful
+    watch.until(lambda: watch.state.link_up, "the link up after the burst")
+    if watch.state.fsm_state == FALLEN:  # the burst may have been long enough to lose the link
+        assert watch.call("reset").success and watch.call("arm").success
+        watch.wait_clutches(START_CLUTCHES, "armed after the burst")
     assert watch.stride(STRIDE[:2]) == thesis_clutches(STRIDE[:2])
+    assert controller.running()
     controller.stop_and_check()
     emulator2.stop_and_check()
