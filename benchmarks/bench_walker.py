@@ -27,8 +27,17 @@ from kw_sim_node.walker.params import PRESETS
 PARAMS = PRESETS["default"]
 
 
+class ScipyFall(RuntimeError):
+    """The scipy reference walker fell (the reason is the message)."""
+
+
 def scipy_step(y0: np.ndarray, rtol: float) -> np.ndarray:
-    """One walking step with solve_ivp (DOP853, terminal events), the kernels' dynamics and maps."""
+    """One walking step with solve_ivp (DOP853, terminal events), the kernels' dynamics and maps.
+
+    Falls end the step with ScipyFall: a heel strike with the knee bent, the stance leg past
+    horizontal forward or the hip on the ground behind, a phase longer than 5 s. Scuffing is
+    ignored (the ``ignore`` policy).
+    """
     p = PARAMS.as_array()
     k = D.constants(p)
     out = np.empty(6)
@@ -44,22 +53,38 @@ def scipy_step(y0: np.ndarray, rtol: float) -> np.ndarray:
     def knee(t, y):
         return y[1] - y[2] if t > 1e-9 else 1.0
 
-    knee.terminal, knee.direction = True, -1
-
     def heel(t, y):
         d, ahead = D.foot_height(np.ascontiguousarray(y[:3]), k)
         return d if ahead > 0 else 1.0
 
-    heel.terminal, heel.direction = True, -1
+    def forward(t, y):
+        return y[0] + 0.5 * np.pi
+
+    def backward(t, y):
+        return 0.5 * np.pi - PARAMS.slope - y[0]
+
+    for ev in (knee, heel, forward, backward):
+        ev.terminal, ev.direction = True, -1
     atol = rtol * 0.1
-    s1 = solve_ivp(f_unlocked, (0.0, 5.0), y0, method="DOP853", rtol=rtol, atol=atol, events=knee)
-    if not s1.t_events[0].size:
-        raise RuntimeError("scipy reference: no knee strike")
+    s1 = solve_ivp(f_unlocked, (0.0, 5.0), y0, method="DOP853", rtol=rtol, atol=atol,
+                   events=(knee, heel, forward, backward))
+    first = _first_event(s1)
+    if first != 0:
+        raise ScipyFall({None: "phase_time_limit", 1: "bent_knee_heel_strike", 2: "fell_forward",
+                         3: "fell_backward"}[first])
     yk = D.knee_strike(np.ascontiguousarray(s1.y_events[0][0]), p)
-    s2 = solve_ivp(f_locked, (0.0, 5.0), yk, method="DOP853", rtol=rtol, atol=atol, events=heel)
-    if not s2.t_events[0].size:
-        raise RuntimeError("scipy reference: no heel strike")
+    s2 = solve_ivp(f_locked, (0.0, 5.0), yk, method="DOP853", rtol=rtol, atol=atol,
+                   events=(heel, forward, backward))
+    first = _first_event(s2)
+    if first != 0:
+        raise ScipyFall({None: "phase_time_limit", 1: "fell_forward", 2: "fell_backward"}[first])
     return D.heel_strike(np.ascontiguousarray(s2.y_events[0][0]), p)
+
+
+def _first_event(sol) -> int | None:
+    """Index of the terminal event that ended a solve_ivp run (None: none did)."""
+    hit = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+    return min(hit)[1] if hit else None
 
 
 def scipy_fixed_point(rtol: float, x0: np.ndarray, eps: float = 1e-6) -> np.ndarray:

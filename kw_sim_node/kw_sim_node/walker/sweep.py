@@ -5,7 +5,8 @@ function. :func:`run_tasks` runs them
 
 - in this process (``workers=1``: no start-up cost, the 1-worker reference),
 - on a local process pool (default: one worker per core; workers start from a fork server that
-  has the walker's compiled kernels imported already), or
+  has the walker's compiled kernels loaded already, and the pool is kept for the next sweep; a
+  script that uses it needs the usual ``if __name__ == "__main__":`` guard), or
 - on a Dask distributed cluster when given the scheduler's address (``tcp://host:port``): the
   existing engine for users who outgrow one machine. The workers need this package installed.
 
@@ -19,6 +20,7 @@ import multiprocessing as mp
 import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Sequence, TypeVar
 
 __all__ = ["run_tasks", "default_workers", "SweepError"]
@@ -27,7 +29,7 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 # Imported once by the fork server, so every pool worker starts with the kernels loaded.
-_PRELOAD = ["kw_sim_node.walker.model", "kw_sim_node.walker.core"]
+_PRELOAD = ["kw_sim_node.walker._pool_preload"]
 
 
 class SweepError(RuntimeError):
@@ -98,8 +100,21 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
     return results
 
 
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # Kept for the life of the process: the next sweep with as many workers pays no start-up
+    # (concurrent.futures shuts the pools down at exit).
+    ex = _POOLS.get(workers)
+    if ex is None:
+        ex = _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
+    return ex
+
+
 def _run_pool(fn: Callable, tasks: Sequence, workers: int, done: Callable[[int, Any], None]) -> None:
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
+    ex = _pool(workers)
+    pending: dict = {}
     try:
         pending = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
         while pending:
@@ -107,9 +122,14 @@ def _run_pool(fn: Callable, tasks: Sequence, workers: int, done: Callable[[int, 
             for f in finished:
                 i = pending.pop(f)
                 done(i, f.result())
-    finally:
-        # On an interruption, drop what has not started; running tasks finish in their workers.
-        ex.shutdown(wait=True, cancel_futures=True)
+    except BaseException as exc:
+        # On an interruption drop what has not started; running tasks finish in their workers.
+        for f in pending:
+            f.cancel()
+        if isinstance(exc, BrokenProcessPool):
+            _POOLS.pop(workers, None)
+            ex.shutdown(wait=False, cancel_futures=True)
+        raise
 
 
 def _run_dask(fn: Callable, tasks: Sequence, scheduler: str, done: Callable[[int, Any], None],
