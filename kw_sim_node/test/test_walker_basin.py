@@ -1,5 +1,10 @@
 """Basin of attraction slice: the thesis's criterion, policy inclusion, engines, save and resume."""
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -146,3 +151,32 @@ def test_bad_arguments_name_the_field():
     with pytest.raises(ValueError, match="scuff"):
         compute_basin(P, CFG, policies=("slide",), workers=1, n=(2, 2))
     assert math.isfinite(compute_basin(P, CFG, workers=1, n=(2, 2), policies=("fall",)).summary()["angle"])
+
+
+def test_sigint_saves_the_partial_data(tmp_path):
+    """A real Ctrl-C (SIGINT to the whole process group) during a pooled run: exit 130, the data
+    saved so far are consistent and the message says how to continue."""
+    npz = tmp_path / "big.npz"
+    cmd = [sys.executable, "-m", "kw_sim_node.walker.cli", "basin", "--grid", "300", "300", "--workers", "2",
+           "--no-progress", "--out", str(npz), "--png", str(tmp_path / "big.png")]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not npz.exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        assert npz.exists(), "no partial data saved"
+        os.killpg(proc.pid, signal.SIGINT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "--resume" in err
+    part = BasinResult.load(npz)
+    assert 0 < part.done.sum() < part.done.size
+    # The points saved as done hold the right outcomes.
+    m = {pol: StepMapper(P, SimConfig(scuff=pol)) for pol in part.policies}
+    idx = np.argwhere(part.done)[:: max(1, int(part.done.sum()) // 15)]
+    for i, j in idx:
+        for p, pol in enumerate(part.policies):
+            x = np.array([part.angle, part.dq1[i], part.dq2[j]])
+            assert walk_outcome(m[pol], x, part.max_steps) == (part.outcome[p, i, j], part.steps[p, i, j])

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -103,12 +104,19 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
 _POOLS: dict[int, ProcessPoolExecutor] = {}
 
 
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: only the caller handles it (saves, cancels);
+    # a worker killed by it would break the pool instead.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _pool(workers: int) -> ProcessPoolExecutor:
     # Kept for the life of the process: the next sweep with as many workers pays no start-up
     # (concurrent.futures shuts the pools down at exit).
     ex = _POOLS.get(workers)
     if ex is None:
-        ex = _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
+        ex = _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=_context(),
+                                                   initializer=_ignore_sigint)
     return ex
 
 
