@@ -109,7 +109,7 @@ def walk_trial(delay: float, steps: int, tmp: Path) -> int:
         start_controller(rig.group, *reach, "-p", "start_state:=0")
         rig.watch.wait_clutches(START_CLUTCHES, "the controller's first command applied")
         rig.group.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
-                        "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "real_time_factor:=1.0")
+                        "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "publish_clock:=false", "-p", "real_time_factor:=1.0")
         rig.client.spin_until(lambda: gait.heel_strikes >= steps or bool(gait.falls), 2 * steps + 30,
                               f"{steps} heel strikes or a fall")
         return min(gait.heel_strikes, steps)

@@ -66,7 +66,7 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
     # safe state from before the link was up (with both knees locked the first swing scuffs).
     watch.wait_clutches(START_CLUTCHES, "the controller's first command applied by the board")
     sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
-                          "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0",
+                          "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "publish_clock:=false",
                           "-p", f"real_time_factor:={REAL_TIME_FACTOR}")
     walk_time = 3 * WALK_STEPS * 0.6 / REAL_TIME_FACTOR + TIMEOUT
     ros_client.spin_until(lambda: gait.heel_strikes >= WALK_STEPS or gait.falls, walk_time,
