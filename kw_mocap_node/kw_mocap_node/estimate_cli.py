@@ -19,7 +19,8 @@ from kw_mocap_node.synthetic import write_synthetic_csv
 from kw_mocap_node.vicon.reader import ViconFormatError
 
 
-def _parser() -> argparse.ArgumentParser:
+def buildbuild_parser() -> argparse.ArgumentParser:
+    """The argument parser of kw_estimate."""
     ap = argparse.ArgumentParser(prog="kw_estimate", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     e = sub.add_parser("estimate", help="estimate parameters from the swing phases of a trial")
@@ -49,7 +50,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``kw_estimate``; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         if args.command == "synth":
             walk = write_synthetic_csv(args.out, rate=args.rate, duration=args.duration, noise=args.noise,

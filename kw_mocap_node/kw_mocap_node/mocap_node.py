@@ -1,16 +1,8 @@
 """``kw_mocap_node``: replays Vicon CSV exports on ``/mocap/planar`` and ``/mocap/joint_states``,
 and estimates the walker's parameters over the replayed data (``/mocap/estimate``).
 
-Parameters (validated when set; a refused value keeps the old one and says why):
-
-- ``file`` (string): a Vicon CSV export to replay; empty: none.
-- ``watch_folder`` (string): a folder; every new ``*.csv`` that appears in it is replayed, in
-  the order of appearance (modification time, then name), after the current file.
-- ``rate_factor`` (double >= 0): 1.0 the recorded rate, k: k times faster, 0: as fast as possible.
-- ``skeleton_map`` (string): a skeleton-map YAML; empty: the default (synthetic) marker layout.
-- ``cutoff`` (double >= 0, Hz): low-pass cutoff of the derivatives of the files loaded from then on;
-  0: unfiltered. Default 10.
-- ``loop`` (bool): start the file again at its end.
+Parameters: the table ``PARAMETERS`` below (docs/reference.md lists it); each is validated when
+set, and a refused value keeps the old one and says why.
 
 Every frame of a pass is published exactly once, in order, on both topics (QoS: reliable,
 keep last 1000, see docs/architecture.md); ``header.stamp`` is the pass's start plus the frame's
@@ -28,14 +20,14 @@ from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
-from kw_sim_node.node_support import spin_node
+from kw_sim_node.node_support import Param, declare_all, spin_node
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, default_skeleton_map, load_skeleton_map, project
@@ -74,8 +66,15 @@ def load_trial(path: str, smap: SkeletonMap, cutoff: float | None) -> Trial:
     return Trial(path, kin, lines)
 
 
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+PARAMETERS = (
+    Param("file", "", "Vicon CSV export to replay (empty: none); setting it starts that file at once"),
+    Param("watch_folder", "", "folder whose new *.csv exports are replayed in order of appearance (empty: none)"),
+    Param("rate_factor", 1.0, "1: the recorded rate, k: k times faster, 0: as fast as possible", limits=(0.0, 1e6)),
+    Param("skeleton_map", "", "skeleton map YAML (empty: the default marker layout)"),
+    Param("cutoff", DEFAULT_CUTOFF_HZ, "low-pass cutoff of the derivatives of files loaded from then on, Hz (0: none)",
+          limits=(0.0, 1e6)),
+    Param("loop", False, "start the file again at its end"),
+)
 
 
 class MocapNode(Node):
@@ -89,17 +88,7 @@ class MocapNode(Node):
         from sensor_msgs.msg import JointState
 
         self._PlanarMsg, self._JointState = PlanarMsg, JointState
-        self.declare_parameter("file", "", ParameterDescriptor(description="Vicon CSV export to replay (empty: none)"))
-        self.declare_parameter("watch_folder", "", ParameterDescriptor(
-            description="folder whose new *.csv exports are replayed in order of appearance (empty: none)"))
-        self.declare_parameter("rate_factor", 1.0, ParameterDescriptor(
-            description="1: recorded rate, k: k times faster, 0: as fast as possible",
-            floating_point_range=_float_range(0.0, 1e6)))
-        self.declare_parameter("skeleton_map", "", ParameterDescriptor(
-            description="skeleton map YAML (empty: the default marker layout)"))
-        self.declare_parameter("cutoff", DEFAULT_CUTOFF_HZ, ParameterDescriptor(
-            description="low-pass cutoff of the derivatives, Hz (0: none)", floating_point_range=_float_range(0.0, 1e6)))
-        self.declare_parameter("loop", False, ParameterDescriptor(description="start the file again at its end"))
+        declare_all(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._validate)
 
         self._smap = self._load_map(self.get_parameter("skeleton_map").value)
