@@ -19,7 +19,7 @@ from kw_mocap_node.synthetic import write_synthetic_csv
 from kw_mocap_node.vicon.reader import ViconFormatError
 
 
-def buildbuild_parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     """The argument parser of kw_estimate."""
     ap = argparse.ArgumentParser(prog="kw_estimate", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
