@@ -431,12 +431,9 @@ class SwingComparison:
 
     def plot(self, path: str) -> None:
         """Write a PNG: measured (solid) and simulated (dashed) q1, q2, q3 over the phase."""
-        import matplotlib
+        from kw_sim_node.walker.plots import pyplot, save_figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig, ax = pyplot().subplots(figsize=(7, 4))
         for k, (name, color) in enumerate(zip(("q1 stance", "q2 swing thigh", "q3 swing shank"), ("tab:blue", "tab:green", "tab:red"))):
             ax.plot(self.time, self.measured[:, k], color=color, label=f"{name} (data)")
             ax.plot(self.time, self.simulated[:, k], color=color, ls="--", label=f"{name} (model), RMS {self.rms[k]:.3g} rad")
@@ -444,9 +441,7 @@ class SwingComparison:
         ax.set_ylabel("angle from vertical (rad)")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        save_figure(fig, path, dpi=120)
 
 
 def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerParams | None = None,

@@ -26,6 +26,7 @@ import numpy as np
 
 from .model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
 from .params import FIELD_NAMES, WalkerParams
+from .plots import pyplot, save_figure
 from .sweep import run_tasks
 
 __all__ = ["FELL", "CONVERGED", "WALKED", "OUTCOMES", "walk_outcome", "BasinResult", "compute_basin", "plot_basin",
@@ -286,14 +287,10 @@ _LABELS = {"ignore": "walks, scuffing ignored", "fall": "walks, scuffing is a fa
 def plot_basin(result: BasinResult, path: str | Path, title: str | None = None) -> Path:
     """Fig. 3-6: the points that walk under each policy (``ignore`` lighter, ``fall`` darker, drawn on
     top), the fixed point starred; PNG at ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    fig, ax = plt.subplots(figsize=(6.4, 5.2), dpi=120)
+    fig, ax = pyplot().subplots(figsize=(6.4, 5.2), dpi=120)
     handles = []
     order = sorted(result.policies, key=lambda p: 0 if p == "ignore" else 1)
     for pol in order:
@@ -317,8 +314,4 @@ def plot_basin(result: BasinResult, path: str | Path, title: str | None = None) 
     ax.set_title(title or f"Basin of attraction, interleg angle {result.angle:.4f} rad "
                           f"({result.config.model}, {result.max_steps} steps)", fontsize=9)
     ax.legend(handles=handles, loc="lower right", fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -14,16 +14,27 @@ from ..joints import LegPair
 from .model import EventType, SimConfig, Walker, WalkerState, energies
 from .params import WalkerParams
 
-__all__ = ["LimitCycle", "limit_cycle", "plot_limit_cycle", "EnergyTrace", "energy_trace", "plot_energy"]
+__all__ = ["LimitCycle", "limit_cycle", "plot_limit_cycle", "EnergyTrace", "energy_trace", "plot_energy",
+           "pyplot", "save_figure"]
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend: figures for files, no screen needed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, path: str | Path, dpi: float | None = None) -> Path:
+    """Lay out, write (PNG by the suffix) and close a figure; the path written."""
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path
 
 
 @dataclass
@@ -89,7 +100,7 @@ def limit_cycle(params: WalkerParams, config: SimConfig, state: WalkerState | No
 
 def plot_limit_cycle(cycle: LimitCycle, path: str | Path, title: str | None = None) -> Path:
     """Fig. 3-3: rate against angle of the thigh; the collisions are the vertical jumps."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.8), dpi=120)
     ax.plot(cycle.angle, cycle.rate, color="#08519c", linewidth=1.3)
     for kind, marker, label in (("knee_strike", "o", "knee strike"), ("heel_strike", "s", "heel strike")):
@@ -103,11 +114,7 @@ def plot_limit_cycle(cycle: LimitCycle, path: str | Path, title: str | None = No
     ax.set_title(title or f"Limit cycle of the {cycle.pair.name.lower()} pair's thigh", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 @dataclass
@@ -158,7 +165,7 @@ def energy_trace(params: WalkerParams, config: SimConfig, state: WalkerState | N
 
 def plot_energy(trace: EnergyTrace, path: str | Path, title: str | None = None) -> Path:
     """Fig. 3-4: kinetic, potential and total mechanical energy against time."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.4), dpi=120)
     ax.plot(trace.t, trace.kinetic, label="kinetic", color="#31a354")
     ax.plot(trace.t, trace.potential, label="potential", color="#3182bd")
@@ -169,8 +176,4 @@ def plot_energy(trace: EnergyTrace, path: str | Path, title: str | None = None) 
     ax.set_title(title or f"Mechanical energy (potential relative to the {where})", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

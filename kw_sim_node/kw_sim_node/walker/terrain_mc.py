@@ -30,6 +30,7 @@ import numpy as np
 
 from .model import RandomTerrain, SimConfig, StepMapper, state_from_reduced
 from .params import WalkerParams
+from .plots import pyplot, save_figure
 from .sweep import run_tasks
 
 __all__ = ["trial_seed", "steps_before_fall", "RoughnessStats", "RoughTerrainResult", "rough_terrain",
@@ -160,11 +161,7 @@ def rough_terrain(params: WalkerParams, config: SimConfig, sigmas: Sequence[floa
 
 def plot_rough_terrain(result: RoughTerrainResult, path: str | Path) -> Path:
     """Mean steps before a fall (95 % CI) and the censored MFPT estimate against roughness; PNG at ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     mm = result.sigmas * 1e3
     mean = np.array([s.mean_steps for s in result.stats])
     lo = np.array([s.ci_low for s in result.stats])
@@ -182,8 +179,4 @@ def plot_rough_terrain(result: RoughTerrainResult, path: str | Path) -> Path:
     ax.set_title(f"Steps before a fall on rough terrain ({result.steps.shape[1]} trials per point, "
                  f"{result.model}, scuff {result.scuff})", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -278,11 +278,9 @@ def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, rec
 
 def plot_recording(recording: Path, out: Path) -> Path:
     """Joint angles, events and energy from a run's MCAP recording, as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from mcap_ros2.reader import read_ros2_messages
+
+    from kw_sim_node.walker.plots import pyplot, save_figure
 
     joints_t, joints, energy_t, energy, events = [], [], [], [], []
     names: list[str] = []
@@ -298,7 +296,7 @@ def plot_recording(recording: Path, out: Path) -> Path:
             energy.append((msg.kinetic_energy, msg.potential_energy, msg.total_energy))
         else:
             events.append((t, msg.type))
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig, (ax1, ax2) = pyplot().subplots(2, 1, figsize=(10, 6), sharex=True)
     if joints:
         for i, name in enumerate(names):
             ax1.plot(joints_t, [j[i] for j in joints], label=name, lw=1)
@@ -312,10 +310,7 @@ def plot_recording(recording: Path, out: Path) -> Path:
         ax2.legend(loc="upper right", fontsize=8)
     ax2.set_ylabel("energy (J)")
     ax2.set_xlabel("simulation time (s); grey lines: knee strikes, black: heel strikes")
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=100)
 
 
 def format_summary(summary: dict) -> str:
