@@ -69,8 +69,12 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
                           "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "publish_clock:=false",
                           "-p", f"real_time_factor:={REAL_TIME_FACTOR}")
     walk_time = 3 * WALK_STEPS * 0.6 / REAL_TIME_FACTOR + TIMEOUT
-    ros_client.spin_until(lambda: gait.heel_strikes >= WALK_STEPS or gait.falls, walk_time,
-                          f"{WALK_STEPS} heel strikes")
+    try:
+        ros_client.spin_until(lambda: gait.heel_strikes >= WALK_STEPS or gait.falls, walk_time,
+                              f"{WALK_STEPS} heel strikes")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: {gait.heel_strikes} seen\nsimulator:\n{sim.log()[-2000:]}\n"
+                             f"controller:\n{controller.log()[-2000:]}\nemulator:\n{emulator.log()[-1000:]}") from None
     assert not gait.falls, f"fell after {gait.heel_strikes} steps: {gait.falls}\n{controller.log()[-2000:]}"
     walked = gait.heel_strikes
 

@@ -17,7 +17,7 @@ Topics (QoS in ``docs/architecture.md``):
 Services (std_srvs/Trigger): ``/controller/arm``, ``/controller/disarm``, ``/controller/reset``.
 
 The serial and CAN adapters call back on their worker thread; the events go through an
-:class:`~kw_controller_node.node_common.Inbox` to the executor thread, where the state machine
+:class:`~kw_sim_node.node_support.Inbox` to the executor thread, where the state machine
 runs and the command is written. A lost link is answered with ``ClutchFsm.link_lost()`` (both
 clutches engaged, latched until ``/controller/reset``); the adapter writes that command as soon
 as the link is back.
@@ -36,6 +36,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
+from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
 from kw_msgs.msg import ControllerState
 
 from kw_controller_node.boards.base import AckReceived, BoardAdapter, BoardEvent, LinkChanged, SwitchReceived
@@ -43,7 +44,6 @@ from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.boards.sim_board import SimBoard
 from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmError, FsmState, Reaction
-from kw_controller_node.node_common import Inbox, Param, check_choices, declare_all, spin_node
 from kw_controller_node.signals import ClutchCommand
 
 NODE_NAME = "kw_controller_node"

@@ -29,10 +29,10 @@ from rclpy.parameter import Parameter
 
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
+from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
 
 from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS, clutch_state_msg
 from kw_controller_node.emulator import BoardEmulator, CanLink, EmulatorLink, FaultInjection, SerialPtyLink
-from kw_controller_node.node_common import Inbox, Param, check_choices, declare_all, spin_node
 from kw_controller_node.signals import ClutchCommand, Switch
 
 NODE_NAME = "kw_board_emulator"
@@ -89,6 +89,10 @@ class BoardEmulatorNode(Node):
         self.bad_switch_events = 0
         self._publish_clutch((self.emulator.clutches, 0, self.emulator.now_us()))
         self.emulator.start()
+        # The first line on stdout: where the controller finds the board. Printed inside the
+        # constructor's guard, so that a SIGINT arriving now still destroys the node.
+        print(self.location, flush=True)
+        self.get_logger().info(f"board on {self.location}")
 
     def _make_link(self) -> tuple[EmulatorLink, str]:
         value = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -144,14 +148,9 @@ class BoardEmulatorNode(Node):
             emulator.stop()
 
 
-def _announce(node: BoardEmulatorNode) -> None:
-    print(node.location, flush=True)  # the first line on stdout: where the controller finds the board
-    node.get_logger().info(f"board on {node.location}")
-
-
 def main(args: Optional[list[str]] = None) -> int:
     """Run the emulated board until SIGINT (exit 0); a refused start-up parameter exits 2 with the reason."""
-    return spin_node(BoardEmulatorNode, NODE_NAME, args, ready=_announce)
+    return spin_node(BoardEmulatorNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":
