@@ -23,6 +23,7 @@ STRIDE = [INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT]
 START_CLUTCHES = (False, True)  # waiting for the inner kneestrike: inner free, outer locked
 SAFE = (True, True)
 FALLEN = 4  # ControllerState.FALLEN
+LINK_LOST = 5  # ControllerState.LINK_LOST
 TIMEOUT = 20.0  # generous: the machine stalls at times
 CAN_GROUP = "239.74.163.9"
 
@@ -323,7 +324,7 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     crashed_files.update(kill(emulator))
     watch.until(lambda: not watch.state.link_up, "the link reported down")
     s = watch.state
-    assert s.fsm_state == FALLEN and tuple(s.clutch_engaged) == SAFE and "LINK_LOST" in s.last_fault
+    assert s.fsm_state == LINK_LOST and tuple(s.clutch_engaged) == SAFE and "LINK_LOST" in s.last_fault
     assert s.faults == 1 and s.falls == 0
     watch.until(lambda: watch.status("board link") is not None
                 and status_values(watch.status("board link"))["link_up"] == "False", "diagnostics: link down")
@@ -335,7 +336,7 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     emulator2, _ = start_emulator(processes, "emulator2", "serial", tmp_path)
     watch.until(lambda: watch.state.link_up, "the link back up with the new emulator")
     watch.until(lambda: len(watch.clutch_states) > n_states and watch.clutches() == SAFE, "the new board in the safe state")
-    assert watch.state.fsm_state == FALLEN  # still latched: an operator resets
+    assert watch.state.fsm_state == LINK_LOST  # still latched: an operator resets
     assert watch.call("reset").success and watch.call("arm").success
     watch.wait_clutches(START_CLUTCHES, "armed again")
 
@@ -344,7 +345,7 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     watch.until(lambda: watch.state.bad_frames >= 5, "bad frames counted by the controller")
     assert watch.set_parameter("corruption", 0.0, node="kw_board_emulator").successful
     watch.until(lambda: watch.state.link_up, "the link up after the burst")
-    if watch.state.fsm_state == FALLEN:  # the burst may have been long enough to lose the link
+    if watch.state.fsm_state in (FALLEN, LINK_LOST):  # the burst may have been long enough to lose the link
         assert watch.call("reset").success and watch.call("arm").success
         watch.wait_clutches(START_CLUTCHES, "armed after the burst")
     assert watch.stride(STRIDE[:2]) == thesis_clutches(STRIDE[:2])

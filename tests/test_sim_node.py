@@ -107,10 +107,12 @@ def test_walks_publishes_and_refuses_bad_input(processes, ros_client):
         assert after[0] - te <= 1e-3 + 1e-9
     # The switches: each knee strike closes that pair's knee switch, each heel strike its foot switch.
     closed = [(s.switch_id, s.board_time_us) for s in rec.switches if s.closed]
-    for e in walking:
+    last_switch_us = max(us for _sid, us in closed)
+    for e in [e for e in walking if _t(e.header.stamp) * 1e6 < last_switch_us - 1.0]:  # switches still on their way excluded
         expected = {(GaitEvent.KNEE_STRIKE, 0): 0, (GaitEvent.KNEE_STRIKE, 1): 2,
                     (GaitEvent.HEEL_STRIKE, 0): 1, (GaitEvent.HEEL_STRIKE, 1): 3}[(e.type, e.leg_pair)]
-        assert (expected, round(_t(e.header.stamp) * 1e6)) in closed
+        t_us = _t(e.header.stamp) * 1e6  # the board's clock counts whole microseconds
+        assert any(sid == expected and abs(us - t_us) <= 1.0 for sid, us in closed), (e, t_us)
 
     # A bad parameter is refused with its reason; the node keeps publishing.
     set_params = ros_client.node.create_client(SetParameters, "/kw_sim_node/set_parameters")

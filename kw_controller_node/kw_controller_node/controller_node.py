@@ -6,9 +6,9 @@ one board adapter (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-p
 Topics (QoS in ``docs/architecture.md``):
 
 * ``/controller/state`` (kw_msgs/ControllerState, transient local): on every change and at 10 Hz.
-  ``fsm_state`` holds the walking states 0..3 as they are; a latched fall or lost link is
-  ``FALLEN`` (``link_up`` and ``last_fault`` tell which); disarmed (``armed`` false) it holds the
-  state that arming would start in.
+  ``fsm_state`` holds the walking states 0..3 as they are, ``FALLEN`` after a fall and
+  ``LINK_LOST`` after a lost link (both latched until reset); disarmed (``armed`` false) it holds
+  the state that arming would start in.
 * ``/controller/clutch_command`` (kw_msgs/ClutchCommand): every command written to the board,
   with the board's sequence number of the command and the switch event that caused it.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at 1 Hz: board link, latency, state machine.
@@ -48,7 +48,7 @@ from kw_controller_node.signals import ClutchCommand
 
 NODE_NAME = "kw_controller_node"
 
-PARAMS = (
+PARAMETERS = (
     Param("board", "serial", "board adapter: serial (pyserial), can (python-can) or sim (ROS topics, no wire)",
           choices=("serial", "can", "sim"), read_only=True),
     Param("serial_port", "/dev/ttyUSB0", "serial: the port's path (a device, a pty, or a link to one)",
@@ -78,13 +78,13 @@ Adapter = Union[BoardAdapter, SimBoard]
 
 
 def state_message_value(state: FsmState, start_state: FsmState) -> int:
-    """``ControllerState.fsm_state`` for ``state``: walking states as they are, a latch FALLEN,
-    disarmed the state arming starts in."""
+    """``ControllerState.fsm_state`` for ``state``: walking states as they are, the latches FALLEN
+    and LINK_LOST, disarmed the state arming starts in."""
     if state.walking:
         return int(state)
     if state is FsmState.DISARMED:
         return int(start_state)
-    return ControllerState.FALLEN
+    return ControllerState.LINK_LOST if state is FsmState.LINK_LOST else ControllerState.FALLEN
 
 
 def latency_figures(latencies_s) -> tuple[float, float]:
@@ -110,7 +110,7 @@ class ControllerNode(Node):
     def _setup(self) -> None:
         # Registered before declaring, so that start-up values pass the same checks.
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_all(self, PARAMS)
+        declare_all(self, PARAMETERS)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self.board_kind: str = value("board")
         self.fsm = ClutchFsm(FsmState(value("start_state")), debounce_us=round(value("debounce") * 1e6),
@@ -149,7 +149,7 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
-            reason = check_choices(PARAMS, p)
+            reason = check_choices(PARAMETERS, p)
             if reason is None and p.name in ("serial_port", "can_interface", "can_channel") and not p.value:
                 reason = f"parameter {p.name}: expected a non-empty string"
             if reason is None and p.name == "can_base_id" and p.value % 0x10:

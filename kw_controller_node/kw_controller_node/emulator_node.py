@@ -41,7 +41,7 @@ NODE_NAME = "kw_board_emulator"
 FAULT_FIELDS = {"latency": "latency_s", "jitter": "jitter_s", "loss": "loss", "corruption": "corruption",
                 "clutch_delay": "clutch_delay_s", "seed": "seed"}
 
-PARAMS = (
+PARAMETERS = (
     Param("link", "serial", "wire: serial (a pty pair made here) or can (a python-can interface)",
           choices=("serial", "can"), read_only=True),
     Param("port_link", "", "serial: path of a symbolic link to the pty, made at start (empty: none)",
@@ -77,7 +77,7 @@ class BoardEmulatorNode(Node):
 
     def _setup(self) -> None:
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_all(self, PARAMS)
+        declare_all(self, PARAMETERS)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self.faults = FaultInjection(**{f: value(p) for p, f in FAULT_FIELDS.items()})
         link, self.location = self._make_link()
@@ -105,7 +105,7 @@ class BoardEmulatorNode(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {}
         for p in params:
-            reason = check_choices(PARAMS, p)
+            reason = check_choices(PARAMETERS, p)
             if reason is None and p.name in ("can_interface", "can_channel") and not p.value:
                 reason = f"parameter {p.name}: expected a non-empty string"
             if reason is None and p.name == "can_base_id" and p.value % 0x10:

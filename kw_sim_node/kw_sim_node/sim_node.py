@@ -47,8 +47,13 @@ FRAME_ID = "slope"
 # amortise the callback, short enough that services stay responsive.
 FAST_CHUNK = 0.05
 # After a stall of the machine, the node catches up at most this much simulation time per
-# callback (s), so that one stall does not turn into one huge burst.
+# callback (s), so that one stall does not turn into one huge burst; the rest of the lag is dropped.
 MAX_CATCH_UP = 0.25
+# With clutch knees the loop through the board must stay closed: the walker never runs more than
+# this far (s of simulation time) past the last moment a clutch command could have arrived, even
+# if the machine stalled (the walk then runs slower than real time for a moment; measured: the
+# walk survives about 50 ms of clutch delay).
+MAX_CATCH_UP_CLUTCH = 0.005
 
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -247,10 +252,10 @@ class SimNode(Node):
             target = now + FAST_CHUNK
         else:
             target = self.clock.sim_anchor + factor * (time.monotonic() - self.clock.wall_anchor)
-            if target - now > MAX_CATCH_UP:
-                target = now + MAX_CATCH_UP
+            limit = MAX_CATCH_UP_CLUTCH if self.config.knee_mode == "clutch" else MAX_CATCH_UP
+            if target - now > limit:
+                target = now + limit
                 self.clock.rebase(target)  # drop the lag rather than publish it in bursts forever
-                self.clock.sim_anchor = target
         if target > now:
             self._advance(target)
         self._maybe_auto_reset()

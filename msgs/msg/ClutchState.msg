@@ -8,5 +8,5 @@ uint8 LEG_PAIR_OUTER=1
 std_msgs/Header header
 
 bool[2] engaged                 # per leg pair: true = clutch engaged (knee held straight)
-uint32 command_sequence         # sequence number of the last ClutchCommand applied; 0 if none yet
+uint32 command_sequence         # the board's sequence number of the last clutch command applied (the wire counts from 0)
 uint64 board_time_us            # us, board time at which this state took effect

@@ -5,7 +5,8 @@ uint8 WAIT_INNER_KNEESTRIKE=0
 uint8 WAIT_INNER_HEELSTRIKE=1
 uint8 WAIT_OUTER_KNEESTRIKE=2
 uint8 WAIT_OUTER_HEELSTRIKE=3
-uint8 FALLEN=4                 # a fault reaction stopped the cycle; reset to start again
+uint8 FALLEN=4                 # a fault reaction (a fall) stopped the cycle; reset to start again
+uint8 LINK_LOST=5              # the board link was lost: both clutches engaged; reset to start again
 
 # indices of clutch_engaged (same values as WalkerState.LEG_PAIR_*)
 uint8 LEG_PAIR_INNER=0
@@ -14,7 +15,7 @@ uint8 LEG_PAIR_OUTER=1
 # header.stamp: when this state was published.
 std_msgs/Header header
 
-uint8 fsm_state                # one of the constants above
+uint8 fsm_state                # one of the constants above; while disarmed, the state arming starts in
 bool armed                     # false: the machine ignores switches and commands nothing
 bool link_up                   # true while the board link is alive (heartbeats arriving)
 string board                   # the board adapter in use: "serial", "can" or "sim"

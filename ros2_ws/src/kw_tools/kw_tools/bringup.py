@@ -34,6 +34,9 @@ from typing import Optional, Sequence
 # How long a stopped node gets to exit on SIGINT before it is killed (s).
 STOP_TIMEOUT = 10.0
 STATUS_PERIOD = 0.5
+# ControllerState.fsm_state, in words.
+CONTROLLER_STATES = {0: "waits inner knee", 1: "waits inner heel", 2: "waits outer knee", 3: "waits outer heel",
+                     4: "FALLEN", 5: "LINK LOST"}
 
 
 @dataclass
@@ -229,7 +232,7 @@ class Monitor:
         parts = [f"t {elapsed:6.1f} s", f"steps {len(self.heel_times):4d}", f"falls {len(self.falls)}"]
         if self.controller is not None:
             c = self.controller
-            parts += [f"controller state {c.fsm_state} {'armed' if c.armed else 'disarmed'}",
+            parts += [f"controller {CONTROLLER_STATES.get(c.fsm_state, c.fsm_state)} {'armed' if c.armed else 'disarmed'}",
                       f"link {'up' if c.link_up else 'DOWN'}", f"faults {c.faults}"]
             if math.isfinite(c.last_latency):
                 parts.append(f"latency {c.last_latency * 1e3:.2f} ms")
