@@ -50,6 +50,11 @@ def node_section(script: str, module_name: str) -> str:
         allowed = ", ".join(p.choices) if p.choices else (f"{p.limits[0]:g} .. {p.limits[1]:g}" if p.limits else "")
         lines.append(f"| `{p.name}` | {_default(p.default)} | {_cell(allowed)} | {'no' if p.read_only else 'yes'} | "
                      f"{_cell(p.description)} |")
+    model_parameters = getattr(module, "MODEL_PARAMETERS", ())
+    if model_parameters:  # declared from the file or preset at start, so not in the table's defaults
+        names = ", ".join(f"`{n}`" for n in model_parameters)
+        lines.append(f"| {names} | from `params_file` or `preset` | > 0 | no | the model's parameters (Table 3.1: m, kg, "
+                     "m/s^2, rad); each one given overrides the file or preset |")
     return "\n".join(lines) + "\n"
 
 

@@ -93,8 +93,8 @@ PARAMETERS = (
           "start and of /walker/reset; [0.0] (one value): the fixed point"),
     # The outer pair stands first, so that the inner pair swings first: the order of the
     # controller's cycle (inside kneestrike, inside heelstrike, ...).
-    Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS),
-    Param("auto_reset", False, "after a fall, reset to the fixed point"),
+    Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS, read_only=True),
+    Param("auto_reset", False, "after a fall, reset to initial_state"),
     Param("auto_reset_delay", 1.0, "wall time from a fall to the automatic reset, s", limits=(0.0, 60.0)),
 )
 
