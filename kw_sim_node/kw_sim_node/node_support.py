@@ -117,9 +117,10 @@ def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = N
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # SIGINT shuts the context down while a callback may still be publishing: that is the
-        # normal end, not a failure. Anything else is a real error.
+    except (RCLError, RuntimeError):
+        # SIGINT shuts the context down while a callback may still be publishing, or while the
+        # executor takes a message (rclpy then raises RCLError or a RuntimeError from its
+        # bindings): that is the normal end, not a failure. With the context alive it is an error.
         if rclpy.ok():
             raise
     except (InvalidParameterValueException, InvalidParameterTypeException, ValueError, OSError) as exc:
