@@ -215,3 +215,22 @@ def test_clutch_mode(processes, ros_client, follow):
         assert heels() <= 3, "a walker whose clutches never engage should fall within a few steps"
         assert falls()[0].reason
     sim.stop_and_check()
+
+
+def test_auto_reset_after_a_fall(processes, ros_client):
+    from kw_msgs.msg import GaitEvent, WalkerState
+
+    rec = Recorder(ros_client)
+    # Standing still with the legs apart: the walker falls back at once, every time.
+    sim = processes.start("kw_sim_node", "kw_sim_node", "--ros-args",
+                          "-p", "initial_state:=[0.19, -0.29, -0.29, 0.0, 0.0, 0.0]",
+                          "-p", "auto_reset:=true", "-p", "auto_reset_delay:=0.3")
+    ros_client.wait_for_topics(["/walker/state"], timeout=START_TIMEOUT)
+    falls = lambda: [e for e in rec.events if e.type == GaitEvent.FALL]  # noqa: E731
+    ros_client.spin_until(lambda: len(falls()) >= 3, 30.0, "three falls, each after an automatic reset")
+    first, second = (_t(e.header.stamp) for e in falls()[:2])
+    between = [s for s in rec.states if first < _t(s.header.stamp) < second]
+    assert any(s.phase != WalkerState.PHASE_FALLEN for s in between), "no reset between the falls"
+    assert any(s.phase == WalkerState.PHASE_FALLEN for s in between), "the fall was not held for the delay"
+    assert all("backward" in e.reason for e in falls())
+    sim.stop_and_check()
