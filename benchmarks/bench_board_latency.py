@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import queue
 import statistics
 import tempfile
 import threading

@@ -7,7 +7,6 @@ heelstrike the other pair is released.
 """
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess

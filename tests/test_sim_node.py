@@ -2,7 +2,6 @@
 clock, services, parameters, clutch mode, and a clean SIGINT."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

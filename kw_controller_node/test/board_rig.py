@@ -6,13 +6,12 @@ import os
 import queue
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Optional
+from typing import Callable
 
 from kw_controller_node.boards.base import BoardAdapter, BoardEvent, LinkChanged
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink
-from kw_controller_node.signals import ClutchCommand
 
 _channels = itertools.count()
 TIMEOUT = 5.0  # generous: the machine stalls at times

@@ -57,7 +57,7 @@ def host() -> None:
             continue
         if isinstance(ev, SwitchReceived):
             got.append(int(ev.event.switch))
-            r = fsm.on_switch(ev.event.switch, ev.event.closed, ev.board_us)
+            fsm.on_switch(ev.event.switch, ev.event.closed, ev.board_us)
             adapter.send_clutch_command(fsm.command, cause=ev)
     out, _ = child.communicate(timeout=30)
     adapter.close()

@@ -36,7 +36,7 @@ from kw_sim_node.walker.model import (
     INTEGRATORS, KNEE_MODES, SCUFF_POLICIES, Event, EventType, FlatTerrain, Phase, ProfileTerrain, RandomTerrain,
     SimConfig, Terrain, Walker, WalkerState,
 )
-from kw_sim_node.walker.params import MODELS, ParameterError, WalkerParams, load_params, preset
+from kw_sim_node.walker.params import MODELS, WalkerParams, load_params, preset
 
 NODE_NAME = "kw_sim_node"
 MODEL_PARAMETERS = ("a1", "b1", "a2", "b2", "mH", "mt", "ms", "g", "slope")

@@ -19,7 +19,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .params import MODELS, PRESETS, ParameterError, WalkerParams, load_params
+from .params import MODELS, PRESETS, ParameterError, load_params
 from .sweep import SweepError
 
 __all__ = ["main", "build_parser", "subcommand", "SUBCOMMANDS", "add_model_options", "model_from_args",
