@@ -91,3 +91,13 @@ def test_a_node_that_dies_stops_the_stack_and_is_named(processes, tmp_path):
     # Everything it started is gone.
     time.sleep(0.5)
     assert not [p for p in psutil.process_iter(["cmdline"]) if str(run_dir) in " ".join(p.info["cmdline"] or [])]
+
+
+def test_a_node_that_does_not_come_up_is_named(processes, tmp_path):
+    run_dir = tmp_path / "run"
+    # No simulator answers within 10 ms (it takes about a second to start).
+    result = processes.run("kw_bringup", "sim", "--timeout", "0.01", "--run-dir", str(run_dir), "--no-record", timeout=120)
+    assert result.returncode == 1
+    assert "kw_sim_node did not come up: no /walker/state within 0.01 s" in result.stderr
+    assert str(run_dir / "logs" / "kw_sim_node.log") in result.stderr
+    assert _summary(run_dir)["steps"] == 0
