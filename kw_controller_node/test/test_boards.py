@@ -68,7 +68,7 @@ def test_lost_and_corrupted_frames_are_counted_and_never_crash(tmp_path) -> None
                 time.sleep(0.0005)
             r.emulator.faults = FaultInjection()
             last = r.emulator.switch(Switch.INNER_KNEE, True)
-            assert r.wait(lambda: r.adapter.stats.switch_events > 0 and r.adapter._last_switch_seq == last.seq)
+            assert r.wait(lambda: r.adapter.stats.switch_events > 0 and r.adapter.switch_sequence.last == last.seq)
             st, es = r.adapter.stats, r.emulator.stats
             # Every event either arrived or is counted as lost (corrupted ones fail the CRC / are error frames).
             assert st.switch_events + st.switch_events_lost == n + 2, (kind, st, es)

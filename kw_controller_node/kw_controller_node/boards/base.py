@@ -131,6 +131,34 @@ class AdapterStats:
     """Switch event (board time) to clutch command written, for commands sent with a cause."""
 
 
+class SwitchSequence:
+    """The board's switch-event sequence numbers (``mask`` wide, wrapping): a gap counts lost
+    events, a repeated or older number is a duplicate to drop. :meth:`reset` forgets the last
+    number, for a board (or simulator) that starts counting again."""
+
+    def __init__(self, mask: int, stats: AdapterStats) -> None:
+        """Numbers modulo ``mask + 1``; counts go to ``stats``."""
+        self.mask = mask
+        self.stats = stats
+        self.last: Optional[int] = None
+
+    def reset(self) -> None:
+        """Accept the next number, whatever it is."""
+        self.last = None
+
+    def accept(self, seq: int) -> bool:
+        """Whether the event numbered ``seq`` is new (counted) or a duplicate (counted, to drop)."""
+        if self.last is not None:
+            step = (seq - self.last) & self.mask
+            if step == 0 or step > self.mask >> 1:
+                self.stats.switch_duplicates += 1
+                return False
+            self.stats.switch_events_lost += step - 1
+        self.last = seq
+        self.stats.switch_events += 1
+        return True
+
+
 class LinkDown(OSError):
     """The transport failed; the worker reconnects."""
 
@@ -169,7 +197,7 @@ class BoardAdapter(ABC):
         self._hb_seq = 0
         self._last_command: Optional[ClutchCommand] = None
         self._sent_ns: "collections.OrderedDict[int, int]" = collections.OrderedDict()
-        self._last_switch_seq: Optional[int] = None
+        self.switch_sequence = SwitchSequence(U16, self.stats)
 
     # -- transport hooks -------------------------------------------------------------------
     @abstractmethod
@@ -280,7 +308,7 @@ class BoardAdapter(ABC):
                 continue
             self.stats.connects += 1
             self._connected = True
-            self._last_switch_seq = None
+            self.switch_sequence.reset()
             self._last_rx = time.monotonic()
             reason = "closed"
             try:
@@ -330,14 +358,8 @@ class BoardAdapter(ABC):
             self._clock_update(msg.t_us, host_ns)
         elif isinstance(msg, SwitchEvent):
             board_us = self._clock_update(msg.t_us, host_ns)
-            if self._last_switch_seq is not None:
-                step = (msg.seq - self._last_switch_seq) & U16
-                if step == 0 or step >= 0x8000:
-                    self.stats.switch_duplicates += 1
-                    return
-                self.stats.switch_events_lost += step - 1
-            self._last_switch_seq = msg.seq
-            self.stats.switch_events += 1
+            if not self.switch_sequence.accept(msg.seq):
+                return
             self.listener(SwitchReceived(msg, host_ns, board_us, self.clock.to_host_ns(board_us)))
         elif isinstance(msg, ClutchAck):
             self.stats.acks += 1
@@ -349,5 +371,5 @@ class BoardAdapter(ABC):
         board_us = self.clock.update(t_us, host_ns)
         if self.clock.restarts != restarts:
             self.stats.board_restarts += 1
-            self._last_switch_seq = None  # a restarted board counts from scratch
+            self.switch_sequence.reset()  # a restarted board counts from scratch
         return board_us

@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
 
-from kw_controller_node.boards.base import AdapterStats, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.boards.base import AdapterStats, LinkChanged, Listener, SwitchReceived, SwitchSequence
 from kw_controller_node.protocol.messages import U16, U32, SwitchEvent
 from kw_controller_node.signals import ClutchCommand, Switch
 
@@ -73,7 +73,7 @@ class SimBoard:
         self._link_up = False
         self._last_command: Optional[ClutchCommand] = None
         self._cmd_seq = 0
-        self._last_switch_seq: Optional[int] = None
+        self.switch_sequence = SwitchSequence(U32_SEQ, self.stats)
         self._last_board: Optional[tuple[int, int]] = None  # (board us, host ns) of the last event
         self._pub = self._sub = self._timer = None
 
@@ -110,7 +110,7 @@ class SimBoard:
         self._link_up = up
         if not up:
             self.stats.link_losses += 1
-            self._last_switch_seq = None  # a new simulator counts from scratch
+            self.switch_sequence.reset()  # a new simulator counts from scratch
         self.listener(LinkChanged(up, reason, time.monotonic_ns()))
 
     def _watch(self) -> None:
@@ -128,14 +128,8 @@ class SimBoard:
             self.stats.last_error = f"{self.switch_topic}: switch_id {msg.switch_id} is not 0..3"
             self.node.get_logger().warning(f"dropped a switch event: {self.stats.last_error}")
             return
-        if self._last_switch_seq is not None:
-            step = (msg.sequence - self._last_switch_seq) & U32_SEQ
-            if step == 0 or step >= 0x80000000:
-                self.stats.switch_duplicates += 1
-                return
-            self.stats.switch_events_lost += step - 1
-        self._last_switch_seq = msg.sequence
-        self.stats.switch_events += 1
+        if not self.switch_sequence.accept(msg.sequence):
+            return
         self._last_board = (msg.board_time_us, host_ns)
         event = SwitchEvent(Switch(msg.switch_id), bool(msg.closed), msg.board_time_us & U32, msg.sequence & U16)
         self.listener(SwitchReceived(event, host_ns, msg.board_time_us, host_ns))
