@@ -10,10 +10,12 @@ executor thread, and the ``main()`` loop.
   ``GuardCondition.trigger`` (thread-safe in rcl) are touched from foreign threads.
 * :func:`spin_node` runs one node on a ``SingleThreadedExecutor`` (the ``MultiThreadedExecutor``
   of rclpy 9.1.2 starves timers) and turns SIGINT / external shutdown into exit code 0 and a bad
-  start-up parameter into exit code 2 with the reason.
+  start-up parameter into exit code 2 with the reason; :func:`check_overrides` refuses an override
+  (``--ros-args -p``, a params file) of a parameter the node never declared, e.g. a misspelt name.
 """
 from __future__ import annotations
 
+import difflib
 import queue
 import sys
 from dataclasses import dataclass
@@ -71,6 +73,31 @@ def check_choices(params: Sequence[Param], parameter: Parameter) -> Optional[str
     return f"parameter {parameter.name}: expected one of {', '.join(spec.choices)}, got {parameter.value!r}"
 
 
+class UnknownParameterError(ValueError):
+    """A start-up override names a parameter that the node does not declare."""
+
+
+def check_overrides(node: Node) -> None:
+    """Raise :class:`UnknownParameterError` if an override given at start-up (``--ros-args -p``,
+    a params file, for the node's name or ``/**``) names a parameter ``node`` has not declared.
+
+    Called once the constructor has declared everything; the parameters rclpy declares itself
+    (``use_sim_time``, ``start_type_description_service``) are declared by then too. The message
+    suggests the closest declared name, if one is close.
+    """
+    # rclpy (9.1.2) keeps every override rcl read from the arguments here, declared or not; it has
+    # no public accessor for them.
+    unknown = sorted(name for name in node._parameter_overrides if not node.has_parameter(name))
+    if not unknown:
+        return
+    declared = list(node.list_parameters([], 0).names)
+    reasons = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, declared, n=1)
+        reasons.append(f"unknown parameter '{name}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
+    raise UnknownParameterError("; ".join(reasons))
+
+
 class Inbox(Generic[T]):
     """Items put on any thread, handled one by one, in order, on the node's executor thread.
 
@@ -104,14 +131,16 @@ class Inbox(Generic[T]):
 def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
     """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
 
-    0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter (the
-    reason is printed on stderr, naming the parameter) or could not open its wire. ``node.close()`` is called if it exists.
+    0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter, was
+    given a parameter it does not declare (:func:`check_overrides`), or could not open its wire
+    (the reason is printed on stderr, naming the parameter). ``node.close()`` is called if it exists.
     """
     rclpy.init(args=args)
     node: Optional[Node] = None
     code = 0
     try:
         node = make()
+        check_overrides(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
