@@ -6,25 +6,30 @@ one board adapter (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-p
 Topics (QoS in ``docs/architecture.md``):
 
 * ``/controller/state`` (kw_msgs/ControllerState, transient local): on every change and at 10 Hz.
-  ``fsm_state`` holds the walking states 0..3 as they are, ``FALLEN`` after a fall and
-  ``LINK_LOST`` after a lost link (both latched until reset); disarmed (``armed`` false) it holds
-  the state that arming would start in.
+  ``fsm_state`` holds the walking states 0..3 as they are, ``SYNCING`` (armed, waiting for a heel
+  strike), ``LINK_LOST``, ``FALLEN`` (latched until reset) and ``DISARMED``.
 * ``/controller/clutch_command`` (kw_msgs/ClutchCommand): every command written to the board,
   with the board's sequence number of the command and the switch event that caused it.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at 1 Hz: board link, latency, state machine.
 * board ``sim`` only: ``/board/switches`` in, ``/board/clutch_state`` out (:mod:`.boards.sim_board`).
 
 Services (std_srvs/Trigger): ``/controller/arm``, ``/controller/disarm``, ``/controller/reset``.
+The node starts disarmed; ``/controller/arm`` takes effect at the next heel strike seen.
 
 The serial and CAN adapters call back on their worker thread; the events go through an
 :class:`~kw_sim_node.node_support.Inbox` to the executor thread, where the state machine
-runs and the command is written. A lost link is answered with ``ClutchFsm.link_lost()`` (both
-clutches engaged, latched until ``/controller/reset``); the adapter writes that command as soon
-as the link is back.
+runs and the command is written. A :class:`~kw_controller_node.boards.base.BoardFault` is
+answered with ``ClutchFsm.doubt()`` and a lost link with ``ClutchFsm.link_lost()`` (both clutches
+engaged); the adapter writes that command as soon as the link is back.
+
+A wire that cannot be opened, or a board that is not heard, is on the console at once and every
+``WIRE_REPORT_PERIOD`` seconds after, naming the parameter, and ``/diagnostics`` says NOT READY;
+with ``exit_on_wire_error`` the node exits 2 instead.
 """
 from __future__ import annotations
 
 import math
+import time
 from typing import Optional, Union
 
 import numpy as np
@@ -39,7 +44,8 @@ from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
 from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
 from kw_msgs.msg import ControllerState
 
-from kw_controller_node.boards.base import AckReceived, BoardAdapter, BoardEvent, LinkChanged, SwitchReceived
+from kw_controller_node.boards.base import (
+    AckReceived, BoardAdapter, BoardEvent, BoardFault, LinkChanged, SwitchReceived)
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.boards.sim_board import SimBoard
@@ -60,11 +66,12 @@ PARAMETERS = (
     Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
     Param("debounce", 0.005, "s of board time: a closing of a switch this soon after its last accepted one "
           "is a bounce", limits=(0.0, 1.0)),
-    Param("start_state", 0, "walking state that arming starts in: 0 wait inner kneestrike, 1 inner heelstrike, "
-          "2 outer kneestrike, 3 outer heelstrike", limits=(0, 3)),
-    Param("armed_at_start", True, "arm the state machine at start (in start_state)", read_only=True),
-    Param("heartbeat_timeout", 0.5, "s without a good frame from the board before the link is lost (serial, can)",
-          limits=(0.05, 10.0)),
+    Param("heartbeat_timeout", 0.05, "s without a board heartbeat before the link is lost, and the most the "
+          "adapter's loop may run late before HOST_STALL (serial, can)", limits=(0.02, 10.0)),
+    Param("clutch_timeout", 0.1, "s after a clutch command by which the board must report it applied, else "
+          "CLUTCH_MISMATCH (serial, can)", limits=(0.01, 10.0)),
+    Param("exit_on_wire_error", False, "exit with code 2 when the wire cannot be opened at start, instead of "
+          "retrying (for scripts)", read_only=True),
 )
 
 STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -73,18 +80,18 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 STATE_PERIOD = 0.1
 DIAGNOSTICS_PERIOD = 1.0
+WIRE_REPORT_PERIOD = 3.0
+FIRST_CONNECT_WAIT = 2.0  # s the constructor waits for the first attempt to open the wire
 
 Adapter = Union[BoardAdapter, SimBoard]
 
+STATE_VALUES = {FsmState.FALLEN: ControllerState.FALLEN, FsmState.LINK_LOST: ControllerState.LINK_LOST,
+                FsmState.SYNCING: ControllerState.SYNCING, FsmState.DISARMED: ControllerState.DISARMED}
 
-def state_message_value(state: FsmState, start_state: FsmState) -> int:
-    """``ControllerState.fsm_state`` for ``state``: walking states as they are, the latches FALLEN
-    and LINK_LOST, disarmed the state arming starts in."""
-    if state.walking:
-        return int(state)
-    if state is FsmState.DISARMED:
-        return int(start_state)
-    return ControllerState.LINK_LOST if state is FsmState.LINK_LOST else ControllerState.FALLEN
+
+def state_message_value(state: FsmState) -> int:
+    """``ControllerState.fsm_state`` for ``state``: walking states as they are, the others by name."""
+    return int(state) if state.walking else STATE_VALUES[state]
 
 
 def latency_figures(latencies_s) -> tuple[float, float]:
@@ -113,8 +120,7 @@ class ControllerNode(Node):
         declare_all(self, PARAMETERS)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self.board_kind: str = value("board")
-        self.fsm = ClutchFsm(FsmState(value("start_state")), debounce_us=round(value("debounce") * 1e6),
-                             armed=value("armed_at_start"))
+        self.fsm = ClutchFsm(debounce_us=round(value("debounce") * 1e6))
         self.last_fault = ""
         self.last_latency = math.nan
         self.last_ack_rtt = math.nan
@@ -125,27 +131,60 @@ class ControllerNode(Node):
         self.create_service(Trigger, "/controller/disarm", self._srv_disarm)
         self.create_service(Trigger, "/controller/reset", self._srv_reset)
         self._inbox: Inbox[BoardEvent] = Inbox(self, self._on_board_event)
-        self.adapter, self.hardware_id = self._make_adapter()
+        self.adapter, self.hardware_id, self.wire_parameter = self._make_adapter()
         self.adapter.open()
         self._write(self.fsm.command)  # kept by the adapter until the link is up
         self.create_timer(STATE_PERIOD, self.publish_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
-        self.publish_state()
         self.get_logger().info(f"board {self.board_kind} on {self.hardware_id}; state {self.fsm.state.name}")
+        if isinstance(self.adapter, BoardAdapter):
+            self._check_wire_at_start(value("exit_on_wire_error"))
+            self.create_timer(WIRE_REPORT_PERIOD, self._report_wire)
+        self.publish_state()
 
     # -- set-up -----------------------------------------------------------------------------------
-    def _make_adapter(self) -> tuple[Adapter, str]:
+    def _make_adapter(self) -> tuple[Adapter, str, str]:
+        """The adapter, where it talks (for logs and diagnostics), and the parameters that say so."""
         value = lambda name: self.get_parameter(name).value  # noqa: E731
-        timing = dict(heartbeat_timeout=value("heartbeat_timeout"))
+        timing = dict(heartbeat_timeout=value("heartbeat_timeout"), clutch_timeout=value("clutch_timeout"))
         if self.board_kind == "serial":
             port = value("serial_port")
-            return SerialBoard(port, self._inbox.put, baudrate=value("baud_rate"), **timing), port
+            return (SerialBoard(port, self._inbox.put, baudrate=value("baud_rate"), **timing), port,
+                    f"serial_port {port!r}")
         if self.board_kind == "can":
             interface, channel = value("can_interface"), value("can_channel")
             return (CanBoard(interface, channel, self._inbox.put, base_id=value("can_base_id"), **timing),
-                    f"{interface}:{channel}")
+                    f"{interface}:{channel}", f"can_interface {interface!r} / can_channel {channel!r}")
         # The sim board calls back on this (the executor) thread already.
-        return SimBoard(self, self._on_board_event), "ROS /board/switches, /board/clutch_state"
+        return SimBoard(self, self._on_board_event), "ROS /board/switches, /board/clutch_state", "board 'sim'"
+
+    def _wire_problem(self) -> Optional[str]:
+        """What is wrong with the wire now, in words naming the parameter; None while the link is up."""
+        if self.adapter.link_up:
+            return None
+        stats = self.adapter.stats
+        if stats.connects == 0 or stats.last_error.startswith("connect:"):
+            return f"{self.wire_parameter}: cannot be opened ({stats.last_error or 'not tried yet'}); retrying"
+        return (f"{self.wire_parameter}: open, but no board heartbeat"
+                + (f" ({stats.last_error})" if stats.last_error else "")
+                + (f"; last frame not believed: {stats.last_rejection}" if stats.last_rejection else ""))
+
+    def _check_wire_at_start(self, exit_on_error: bool) -> None:
+        """Wait for the first attempt to open the wire; say at once if it failed (or raise, for scripts)."""
+        stats = self.adapter.stats
+        deadline = time.monotonic() + FIRST_CONNECT_WAIT
+        while stats.connects == 0 and stats.connect_failures == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if stats.connects == 0:
+            problem = self._wire_problem()
+            if exit_on_error:
+                raise OSError(f"NOT READY: {problem}")
+            self.get_logger().error(f"NOT READY: {problem}")
+
+    def _report_wire(self) -> None:
+        problem = self._wire_problem()
+        if problem is not None:
+            self.get_logger().error(f"NOT READY: {problem}")
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
@@ -162,10 +201,8 @@ class ControllerNode(Node):
             for p in params:
                 if p.name == "debounce":
                     fsm.debounce_us = round(p.value * 1e6)
-                elif p.name == "start_state":
-                    fsm.start_state = FsmState(p.value)
-                elif p.name == "heartbeat_timeout" and isinstance(self.adapter, BoardAdapter):
-                    self.adapter.heartbeat_timeout = p.value
+                elif p.name in ("heartbeat_timeout", "clutch_timeout") and isinstance(self.adapter, BoardAdapter):
+                    setattr(self.adapter, p.name, p.value)
         return SetParametersResult(successful=True)
 
     def close(self) -> None:
@@ -187,11 +224,16 @@ class ControllerNode(Node):
         elif isinstance(event, AckReceived):
             if event.rtt_s is not None:
                 self.last_ack_rtt = event.rtt_s
+        elif isinstance(event, BoardFault):
+            reaction = self.fsm.doubt(event.kind)
+            self._note_fault(reaction, event.detail)
+            self._apply(reaction)
         elif isinstance(event, LinkChanged):
             if event.up:
                 self.get_logger().info(f"board link up: {event.reason}")
+                reaction = self.fsm.link_up()
                 self._write(self.fsm.command)  # what the machine holds (the adapter re-sent it too)
-                self.publish_state()
+                self._apply(reaction)
             else:
                 self.get_logger().error(f"board link lost: {event.reason}; clutches to the safe state")
                 reaction = self.fsm.link_lost()
@@ -202,7 +244,7 @@ class ControllerNode(Node):
         assert reaction.fault is not None
         self.last_fault = f"{reaction.fault.name}: {detail}"
         log = self.get_logger().error if reaction.fell or reaction.fault is FaultKind.LINK_LOST \
-            else self.get_logger().warning
+            or reaction.fault.doubt else self.get_logger().warning
         log(f"fault {self.last_fault}")
 
     def _apply(self, reaction: Reaction, cause: Optional[SwitchReceived] = None) -> None:
@@ -239,7 +281,8 @@ class ControllerNode(Node):
         if action == "reset":
             self.last_fault = ""
         self._apply(reaction)
-        response.success, response.message = True, f"{action}: now {self.fsm.state.name}"
+        response.success, response.message = True, f"{action}: now {self.fsm.state.name}" + (
+            " (walking from the next heel strike seen)" if action == "arm" else "")
         self.get_logger().info(response.message)
         return response
 
@@ -259,7 +302,7 @@ class ControllerNode(Node):
         command = self.fsm.command
         msg = ControllerState()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.fsm_state = state_message_value(self.fsm.state, self.fsm.start_state)
+        msg.fsm_state = state_message_value(self.fsm.state)
         msg.armed = self.fsm.armed
         msg.link_up = self.adapter.link_up
         msg.board = self.board_kind
@@ -270,6 +313,8 @@ class ControllerNode(Node):
         msg.falls = c.faults_by_kind[FaultKind.BENT_KNEE_LANDING]
         msg.steps = c.heelstrikes
         msg.bad_frames = self.adapter.stats.bad_frames
+        msg.frames_rejected = self.adapter.sync_counters.rejected_total
+        msg.events_lost = self.adapter.sync_counters.events_lost
         msg.last_fault = self.last_fault
         msg.last_latency = self.last_latency
         return msg
@@ -289,12 +334,18 @@ class ControllerNode(Node):
                                     hardware_id=self.hardware_id,
                                     values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
-        link = status("board link", DiagnosticStatus.OK if self.adapter.link_up else DiagnosticStatus.ERROR,
-                      "link up" if self.adapter.link_up else f"link down: {stats.last_error or 'board not heard yet'}",
+        sync = self.adapter.sync_counters
+        problem = self._wire_problem()
+        link = status("board link", DiagnosticStatus.OK if problem is None else DiagnosticStatus.ERROR,
+                      "link up" if problem is None else f"NOT READY: {problem}",
                       board=self.board_kind, link_up=self.adapter.link_up, connects=stats.connects,
+                      connect_failures=stats.connect_failures,
                       link_losses=stats.link_losses, frames_rx=stats.frames_rx, frames_tx=stats.frames_tx,
-                      bad_frames=stats.bad_frames, switch_events_lost=stats.switch_events_lost,
-                      board_safe_state=stats.board_safe_state, last_error=stats.last_error)
+                      bad_frames=stats.bad_frames, frames_believed=sync.accepted, events_lost=sync.events_lost,
+                      board_restarts=sync.restarts, host_stalls=stats.host_stalls,
+                      **{f"rejected_{r.name.lower()}": n for r, n in sync.rejected.items()},
+                      board_safe_state=stats.board_safe_state, board_clutches=stats.board_clutches,
+                      last_error=stats.last_error, last_rejection=stats.last_rejection)
         latency = status("latency", DiagnosticStatus.OK,
                          "no switch event yet" if math.isnan(median) else
                          f"switch to clutch command: median {median * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms",
@@ -302,9 +353,9 @@ class ControllerNode(Node):
                          last_ack_rtt_s=self.last_ack_rtt)
         state = self.fsm.state
         level = (DiagnosticStatus.ERROR if state in (FsmState.FALLEN, FsmState.LINK_LOST)
-                 else DiagnosticStatus.WARN if c.faults else DiagnosticStatus.OK)
+                 else DiagnosticStatus.WARN if c.faults or state is FsmState.SYNCING else DiagnosticStatus.OK)
         fsm = status("state machine", level, f"{state.name}" + (f"; last fault {self.last_fault}" if self.last_fault else ""),
-                     state=state.name, armed=self.fsm.armed, steps=c.heelstrikes, accepted=c.accepted,
+                     state=state.name, armed=self.fsm.armed, steps=c.heelstrikes, accepted=c.accepted, syncs=c.syncs,
                      bounces=c.bounces, ignored=c.ignored, faults=c.faults,
                      **{f"faults_{k.name.lower()}": n for k, n in c.faults_by_kind.items()})
         msg = DiagnosticArray()

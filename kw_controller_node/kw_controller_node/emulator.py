@@ -29,7 +29,7 @@ import can
 from kw_controller_node.boards.can_board import make_bus
 from kw_controller_node.protocol import can_frames, serial_frames
 from kw_controller_node.protocol.messages import (
-    U16, U32, BoardStatus, ClutchAck, ClutchCommandMsg, Heartbeat, Message, Sender, SwitchEvent)
+    U8, U16, U32, BoardHeartbeat, ClutchAck, ClutchCommandMsg, HostHeartbeat, Message, SwitchEvent)
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
 
@@ -239,8 +239,8 @@ class BoardEmulator:
     """
 
     def __init__(self, link: EmulatorLink, *, on_clutch: Optional[ClutchCallback] = None,
-                 faults: FaultInjection = FaultInjection(), heartbeat_period: float = 0.02,
-                 host_timeout: float = 0.5) -> None:
+                 faults: FaultInjection = FaultInjection(), heartbeat_period: float = 0.01,
+                 host_timeout: float = 0.05, boot: Optional[int] = None) -> None:
         if not heartbeat_period > 0 or not host_timeout > 0:
             raise ValueError(f"heartbeat_period and host_timeout must be > 0 s, got {heartbeat_period!r}, "
                              f"{host_timeout!r}")
@@ -254,20 +254,28 @@ class BoardEmulator:
         self.applied_seq: Optional[int] = None  # seq of the last command applied (set before on_clutch)
         self.safe_state = True  # until the host is heard, the board holds both clutches
         self._rng = random.Random(faults.seed)
+        # A real board keeps a boot counter in non-volatile memory; the emulator starts anywhere.
+        self.boot = random.randrange(U8 + 1) if boot is None else boot & U8
         self._t0 = time.monotonic_ns()
         self._switch_seq = 0
-        self._hb_seq = 0
         self._host_seen: Optional[float] = None
         self._heap: list[tuple[float, int, Callable[[], None]]] = []
         self._tie = itertools.count()
         self._cv = threading.Condition()
-        self._send_lock = threading.Lock()
+        # One lock orders numbering, fault decisions and sends: a heartbeat's next_seq never
+        # overtakes the event it counts, and frames leave in the order they were made.
+        self._send_lock = threading.RLock()
+        self._last_release = 0.0  # monotonic time the last frame to the host leaves at (FIFO)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
+    def uptime_us(self) -> int:
+        """Microseconds since the board (re)started, unwrapped."""
+        return (time.monotonic_ns() - self._t0) // 1000
+
     def now_us(self) -> int:
-        """The board clock: microseconds since the emulator was made, 32 bits (wraps)."""
-        return ((time.monotonic_ns() - self._t0) // 1000) & U32
+        """The board clock as its frames carry it: microseconds since it started, 32 bits (wraps)."""
+        return self.uptime_us() & U32
 
     def start(self) -> None:
         """Start the reader and the scheduler threads."""
@@ -305,32 +313,38 @@ class BoardEmulator:
         with self._send_lock:
             seq = self._switch_seq
             self._switch_seq = (seq + 1) & U16
-        event = SwitchEvent(Switch(switch), bool(closed), self.now_us() if t_us is None else t_us & U32, seq)
-        self.stats.switch_events += 1
-        self._to_host(event)
+            event = SwitchEvent(Switch(switch), bool(closed), self.now_us() if t_us is None else t_us & U32, seq,
+                                self.boot)
+            self.stats.switch_events += 1
+            self._to_host(event)
         return event
 
     # -- internals -----------------------------------------------------------------------
-    def _schedule(self, delay: float, action: Callable[[], None]) -> None:
+    def _schedule(self, when: float, action: Callable[[], None]) -> None:
+        """Run ``action`` on the scheduler thread at monotonic time ``when`` (ties in the order scheduled)."""
         with self._cv:
-            heapq.heappush(self._heap, (time.monotonic() + delay, next(self._tie), action))
+            heapq.heappush(self._heap, (when, next(self._tie), action))
             self._cv.notify()
 
     def _to_host(self, msg: Message) -> None:
-        f = self.faults
+        """Send ``msg`` through the fault injection; delayed frames keep their order (a wire is FIFO)."""
         with self._send_lock:
+            f = self.faults
             drop = f.loss > 0 and self._rng.random() < f.loss
             corrupt = f.corruption > 0 and self._rng.random() < f.corruption
             delay = f.latency_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s > 0 else 0.0)
-        if drop:
-            self.stats.frames_dropped += 1
-            return
-        if corrupt:
-            self.stats.frames_corrupted += 1
-        if delay > 0:
-            self._schedule(delay, lambda: self._send(msg, corrupt))
-        else:
-            self._send(msg, corrupt)
+            if drop:
+                self.stats.frames_dropped += 1
+                return
+            if corrupt:
+                self.stats.frames_corrupted += 1
+            now = time.monotonic()
+            release = max(now + delay, self._last_release)
+            self._last_release = release
+            if release > now:
+                self._schedule(release, lambda: self._send(msg, corrupt))
+            else:
+                self._send(msg, corrupt)
 
     def _send(self, msg: Message, corrupt: bool) -> None:
         with self._send_lock:
@@ -347,7 +361,7 @@ class BoardEmulator:
         t_us = self.now_us()
         if changed and self.on_clutch is not None:  # outputs first, then the acknowledgement
             self.on_clutch(msg.command, t_us)
-        self._to_host(ClutchAck(msg.seq, msg.command, t_us))
+        self._to_host(ClutchAck(msg.seq, msg.command, t_us, self.boot))
 
     def _set_safe(self) -> None:
         self.safe_state = True
@@ -365,10 +379,10 @@ class BoardEmulator:
                 if isinstance(msg, ClutchCommandMsg):
                     self.stats.commands += 1
                     if self.faults.clutch_delay_s > 0:
-                        self._schedule(self.faults.clutch_delay_s, lambda m=msg: self._apply(m))
+                        self._schedule(time.monotonic() + self.faults.clutch_delay_s, lambda m=msg: self._apply(m))
                     else:
                         self._apply(msg)
-                elif isinstance(msg, Heartbeat) and msg.sender is Sender.HOST:
+                elif isinstance(msg, HostHeartbeat):
                     self.stats.heartbeats_rx += 1
             self.stats.bad_frames_rx = self.link.bad_frames
 
@@ -382,9 +396,9 @@ class BoardEmulator:
                 if seen is not None and not self.safe_state and now - seen > self.host_timeout:
                     self.stats.host_losses += 1
                     self._set_safe()
-                status = BoardStatus.SAFE_STATE if self.safe_state else 0
-                self._to_host(Heartbeat(Sender.BOARD, self.now_us(), self._hb_seq, int(status)))
-                self._hb_seq = (self._hb_seq + 1) & U16
+                with self._send_lock:  # next_seq and the events it counts are taken in one order
+                    self._to_host(BoardHeartbeat(self.boot, (self.uptime_us() // 1000) & U32, self._switch_seq,
+                                                 self.clutches, self.safe_state))
             due: list[Callable[[], None]] = []
             with self._cv:
                 while self._heap and self._heap[0][0] <= time.monotonic():

@@ -5,11 +5,23 @@ the outside (outer pair) kneestrike and the outside heelstrike, and then again. 
 kneestrike it engages the clutch of the pair that struck (locks its knee); at each heelstrike it
 releases the clutch of the other pair, which becomes the new swing pair.
 
-Input: ``(switch, closed, board timestamp in microseconds)``. Output: a :class:`Reaction`, with the
-new clutch command when it changed. No clocks, threads or I/O: the caller owns them.
+Input: ``(switch, closed, board timestamp in microseconds)`` and the faults the board link
+reports. Output: a :class:`Reaction`, with the new clutch command when it changed. No clocks,
+threads or I/O: the caller owns them.
 
 Rules (also in ``docs/board-protocol.md``):
 
+* **Never blind.** The machine starts disarmed (both clutches engaged). :meth:`arm` does not pick
+  a walking state: it enters ``SYNCING`` (both engaged) and the machine starts walking at the
+  next heelstrike it sees, because a foot that lands is the one unambiguous fact about which pair
+  stands: the pair that landed last carries the robot. Its clutch stays engaged; the other pair
+  is released and swings.
+* **Fail safe on doubt.** A fault that leaves the machine unsure of who stands (a lost event, a
+  board restart, a sequence that contradicts itself, a duplicate storm, the board in its safe
+  state, a clutch that is not what was commanded, a stalled host, a clock that runs backwards:
+  :meth:`doubt`) takes a walking machine to ``SYNCING``: both engaged until the next heelstrike.
+  A lost link takes it to ``LINK_LOST`` (both engaged) and, when the link is back
+  (:meth:`link_up`), to ``SYNCING``.
 * Only *closing* edges drive the machine: a knee switch closes when the knee straightens, a foot
   switch when the foot lands. Openings only update the reported switch state, so a board that
   reports held contacts and one that reports short pulses drive the machine alike.
@@ -18,7 +30,8 @@ Rules (also in ``docs/board-protocol.md``):
   at once, because a late knee lock is what the thesis's robot suffered from. One closing is never
   debounced: the foot of the pair whose clutch is released (a foot on the ground with a free knee
   must be locked whatever the timing says).
-* Faults (counted by kind), in a walking state that waits for the swing pair X, with Y in stance:
+* Faults seen by the machine itself, in a walking state that waits for the swing pair X, with Y in
+  stance:
 
   - X's foot closes while waiting for X's knee: ``BENT_KNEE_LANDING``, the landing the model calls
     a fall (thesis section 3.1). Both clutches are engaged and the machine latches ``FALLEN``.
@@ -26,17 +39,11 @@ Rules (also in ``docs/board-protocol.md``):
     heel): ``UNEXPECTED_KNEE``. The knee is engaged already; nothing changes.
   - Y's foot closes (the stance foot bounced or slipped and landed again): ``UNEXPECTED_FOOT``.
     Nothing changes: Y stays engaged.
-  - a timestamp earlier than the previous one: ``CLOCK_BACKWARDS``. The board's clock restarted
-    (a board reset); the debounce memory is cleared and the event is processed as usual, so no
-    real event is lost. (Replayed or reordered frames are removed by the adapters' sequence
-    numbers before they get here.)
-  - :meth:`ClutchFsm.link_lost`: ``LINK_LOST``. Both clutches engaged, latched ``LINK_LOST``.
 
-* Disarmed, fallen or link-lost, the command is :data:`SAFE_CLUTCHES` (both engaged) and switch
-  events are counted as ignored. :meth:`arm` starts walking from a given state, :meth:`disarm`
-  stops, :meth:`reset` clears a latched fault and the counters.
+* Disarmed or fallen, the command is :data:`SAFE_CLUTCHES` (both engaged) and switch events are
+  counted as ignored. :meth:`disarm` stops, :meth:`reset` clears a latched fall and the counters.
 
-Invariant: a pair's clutch is released only at the accepted heelstrike of the other pair, whose
+Invariant: a pair's clutch is released only at an accepted heelstrike of the other pair, whose
 clutch is engaged at that moment; so the clutch of the pair that carries the robot is never
 released. ``test/test_fsm_property.py`` checks this against an independent model of who stands.
 """
@@ -61,11 +68,17 @@ class FsmState(IntEnum):
     DISARMED = 4
     FALLEN = 5
     LINK_LOST = 6
+    SYNCING = 7  # armed, both engaged, waiting for a heelstrike to know which pair stands
 
     @property
     def walking(self) -> bool:
         """True for the four states of the walking cycle."""
         return self.value <= 3
+
+    @property
+    def armed(self) -> bool:
+        """True for the states an :meth:`ClutchFsm.arm` leads to (walking, syncing, link lost)."""
+        return self.walking or self in (FsmState.SYNCING, FsmState.LINK_LOST)
 
     @property
     def swing_pair(self) -> LegPair:
@@ -96,13 +109,30 @@ class FsmState(IntEnum):
 
 
 class FaultKind(IntEnum):
-    """Kinds of faults; values are stable (mirrored by message constants)."""
+    """Kinds of faults; values are stable (``docs/board-protocol.md``)."""
 
-    BENT_KNEE_LANDING = 0
-    UNEXPECTED_KNEE = 1
-    UNEXPECTED_FOOT = 2
-    CLOCK_BACKWARDS = 3
-    LINK_LOST = 4
+    BENT_KNEE_LANDING = 0  # the swing foot landed before its knee locked: a fall, latched
+    UNEXPECTED_KNEE = 1  # a knee closed that was not awaited: nothing changes
+    UNEXPECTED_FOOT = 2  # the stance foot closed again: nothing changes
+    CLOCK_BACKWARDS = 3  # an event older than the previous one reached the machine: doubt
+    LINK_LOST = 4  # the board is not heard: both engaged until the link is back, then syncing
+    EVENTS_LOST = 5  # switch events the board numbered never arrived: doubt
+    BOARD_RESTART = 6  # the board's heartbeat states a new boot: doubt
+    SEQUENCE_MISMATCH = 7  # the board's count of events contradicts the events accepted: doubt
+    DUPLICATE_STORM = 8  # many repeated or replayed events in a short time: doubt
+    BOARD_SAFE_STATE = 9  # the board says it holds its safe state (it stopped hearing the host): doubt
+    CLUTCH_MISMATCH = 10  # the clutches the board applied differ from the command: doubt
+    HOST_STALL = 11  # the host's own loop ran late (the board may have gone safe meanwhile): doubt
+
+    @property
+    def doubt(self) -> bool:
+        """True for the faults that leave the machine unsure of who stands (answered by :meth:`ClutchFsm.doubt`)."""
+        return self in DOUBTS
+
+
+DOUBTS = frozenset({FaultKind.CLOCK_BACKWARDS, FaultKind.EVENTS_LOST, FaultKind.BOARD_RESTART,
+                    FaultKind.SEQUENCE_MISMATCH, FaultKind.DUPLICATE_STORM, FaultKind.BOARD_SAFE_STATE,
+                    FaultKind.CLUTCH_MISMATCH, FaultKind.HOST_STALL})
 
 
 class Outcome(IntEnum):
@@ -111,9 +141,10 @@ class Outcome(IntEnum):
     ACCEPTED = 0  # the awaited closing edge: the machine advanced
     OPENED = 1  # an opening edge: state of the switch recorded, nothing else
     BOUNCE = 2  # a closing edge inside the debounce window
-    IGNORED = 3  # disarmed or latched: recorded and counted only
+    IGNORED = 3  # disarmed, latched, or a knee while syncing: recorded and counted only
     FAULT = 4  # see ``Reaction.fault``
-    COMMAND = 5  # arm / disarm / reset / link_lost
+    COMMAND = 5  # arm / disarm / reset / link_lost / link_up
+    SYNCED = 6  # a heelstrike while syncing: the machine knows who stands and walks
 
 
 @dataclass(frozen=True)
@@ -134,6 +165,7 @@ class FsmCounters:
     events: int = 0  # every switch input
     accepted: int = 0  # awaited edges (each advances the cycle by one state)
     heelstrikes: int = 0  # accepted heelstrikes = walking steps
+    syncs: int = 0  # heelstrikes that ended a SYNCING
     bounces: int = 0
     ignored: int = 0
     faults: int = 0
@@ -148,27 +180,18 @@ class ClutchFsm:
     """The four-state clutch controller (see the module docstring for the rules).
 
     Args:
-        start_state: the walking state :meth:`arm` starts from unless told otherwise.
         debounce_us: the debounce window in microseconds of board time (>= 0).
-        armed: start armed (in ``start_state``) instead of disarmed.
     """
 
-    def __init__(self, start_state: FsmState = FsmState.WAIT_INNER_KNEE, debounce_us: int = 5000,
-                 armed: bool = False) -> None:
-        start_state = FsmState(start_state)
-        if not start_state.walking:
-            raise FsmError(f"start_state must be a walking state (0..3), got {start_state.name}")
+    def __init__(self, debounce_us: int = 5000) -> None:
         if debounce_us < 0:
             raise FsmError(f"debounce_us must be >= 0, got {debounce_us}")
-        self.start_state = start_state
         self.debounce_us = int(debounce_us)
         self.counters = FsmCounters()
         self.switch_closed: dict[Switch, Optional[bool]] = {s: None for s in Switch}
         self._last_close_us: dict[Switch, Optional[int]] = {s: None for s in Switch}
         self._last_t_us: Optional[int] = None
         self._state = FsmState.DISARMED
-        if armed:
-            self.arm()
 
     @property
     def state(self) -> FsmState:
@@ -182,8 +205,8 @@ class ClutchFsm:
 
     @property
     def armed(self) -> bool:
-        """True while walking (any of the four cycle states)."""
-        return self._state.walking
+        """True from :meth:`arm` until :meth:`disarm`, :meth:`reset` or a fall."""
+        return self._state.armed
 
     def _go(self, state: FsmState, outcome: Outcome, fault: Optional[FaultKind] = None,
             fell: bool = False) -> Reaction:
@@ -192,22 +215,25 @@ class ClutchFsm:
         after = state.command
         return Reaction(outcome, state, after if after != before else None, fault, fell)
 
-    def _count_fault(self, kind: FaultKind) -> None:
+    def _fault(self, kind: FaultKind, state: Optional[FsmState] = None) -> Reaction:
         self.counters.faults += 1
         self.counters.faults_by_kind[kind] += 1
-
-    def _fault(self, kind: FaultKind, state: Optional[FsmState] = None) -> Reaction:
-        self._count_fault(kind)
         new = self._state if state is None else state
         return self._go(new, Outcome.FAULT, kind, fell=new is FsmState.FALLEN)
+
+    def _forget_timing(self) -> None:
+        self._last_close_us = {s: None for s in Switch}
+        self._last_t_us = None
 
     def on_switch(self, switch: Switch, closed: bool, t_us: int) -> Reaction:
         """Feed one switch edge: ``switch`` is now ``closed`` (True) or open, at board time ``t_us``."""
         switch = Switch(switch)
         self.counters.events += 1
         if self._last_t_us is not None and t_us < self._last_t_us:
-            self._count_fault(FaultKind.CLOCK_BACKWARDS)
-            self._last_close_us = {s: None for s in Switch}
+            self.switch_closed[switch] = bool(closed)
+            reaction = self.doubt(FaultKind.CLOCK_BACKWARDS)
+            self._last_t_us = t_us
+            return reaction
         self._last_t_us = t_us
         self.switch_closed[switch] = bool(closed)
         if not closed:
@@ -219,6 +245,9 @@ class ClutchFsm:
             self.counters.bounces += 1
             return self._go(self._state, Outcome.BOUNCE)
         self._last_close_us[switch] = t_us
+        if self._state is FsmState.SYNCING and not switch.is_knee:
+            self.counters.syncs += 1
+            return self._go(FsmState.swing_start(switch.pair.other()), Outcome.SYNCED)
         if not self._state.walking:
             self.counters.ignored += 1
             return self._go(self._state, Outcome.IGNORED)
@@ -239,30 +268,40 @@ class ClutchFsm:
             return self._fault(FaultKind.UNEXPECTED_KNEE)
         return self._fault(FaultKind.UNEXPECTED_FOOT)
 
-    def arm(self, start_state: Optional[FsmState] = None) -> Reaction:
-        """Start walking in ``start_state`` (default: the constructor's). Only from DISARMED."""
-        start = self.start_state if start_state is None else FsmState(start_state)
-        if not start.walking:
-            raise FsmError(f"arm: start_state must be a walking state (0..3), got {start.name}")
+    def arm(self) -> Reaction:
+        """Arm: ``SYNCING`` (both engaged) until the next heelstrike shows which pair stands. Only from DISARMED."""
         if self._state is not FsmState.DISARMED:
             raise FsmError(f"arm: refused in state {self._state.name}; "
-                           "only a disarmed machine can be armed (reset a latched fault first)")
-        return self._go(start, Outcome.COMMAND)
+                           "only a disarmed machine can be armed (reset a fall first)")
+        return self._go(FsmState.SYNCING, Outcome.COMMAND)
 
     def disarm(self) -> Reaction:
-        """Stop walking: both clutches engaged. A latched fault stays latched (reset clears it)."""
-        new = self._state if self._state in (FsmState.FALLEN, FsmState.LINK_LOST) else FsmState.DISARMED
+        """Stop walking: both clutches engaged. A fall stays latched (reset clears it)."""
+        new = FsmState.FALLEN if self._state is FsmState.FALLEN else FsmState.DISARMED
         return self._go(new, Outcome.COMMAND)
 
     def reset(self) -> Reaction:
-        """Clear a latched fault, the counters, the switch states and the debounce memory; disarmed."""
+        """Clear a latched fall, the counters, the switch states and the debounce memory; disarmed."""
         self.counters = FsmCounters()
         self.switch_closed = {s: None for s in Switch}
-        self._last_close_us = {s: None for s in Switch}
-        self._last_t_us = None
+        self._forget_timing()
         return self._go(FsmState.DISARMED, Outcome.COMMAND)
 
+    def doubt(self, kind: FaultKind) -> Reaction:
+        """A fault that leaves the machine unsure of who stands: count it, forget the timing memory (it
+        may belong to another boot of the board), and, walking, go to ``SYNCING``."""
+        if not kind.doubt:
+            raise FsmError(f"doubt: {kind.name} is not a doubt")
+        self._forget_timing()
+        return self._fault(kind, FsmState.SYNCING if self._state.walking else None)
+
     def link_lost(self) -> Reaction:
-        """The board link is lost: count a LINK_LOST fault; when armed, latch LINK_LOST (both engaged)."""
-        new = FsmState.LINK_LOST if self._state.walking else self._state
-        return self._fault(FaultKind.LINK_LOST, new)
+        """The board link is lost: count a LINK_LOST fault; armed, hold ``LINK_LOST`` (both engaged)."""
+        return self._fault(FaultKind.LINK_LOST, FsmState.LINK_LOST if self._state.armed else None)
+
+    def link_up(self) -> Reaction:
+        """The board link is back: from ``LINK_LOST``, ``SYNCING``. The timing memory is forgotten."""
+        self._forget_timing()
+        if self._state is not FsmState.LINK_LOST:
+            return self._go(self._state, Outcome.COMMAND)
+        return self._go(FsmState.SYNCING, Outcome.COMMAND)

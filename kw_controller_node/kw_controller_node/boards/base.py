@@ -1,24 +1,27 @@
 """The one interface of every board adapter, and the link supervision they share.
 
 An adapter owns one worker thread. The thread connects (opens the port or builds the bus),
-reads frames, hands each switch event and acknowledgement to the *listener* (a callable given
-to the constructor, called on the worker thread: keep it short, or put the event on a queue),
-sends the host heartbeat, and watches the board's heartbeat. When the transport fails it
-closes it, reports the link down and tries again every ``reconnect_interval`` seconds.
+reads frames, judges each with :class:`kw_controller_node.protocol.acceptance.BoardSync`, hands
+what it believes to the *listener* (a callable given to the constructor, called on the worker
+thread: keep it short, or put the event on a queue), sends the host heartbeat, and watches the
+board's. When the transport fails it closes it, reports the link down and tries again every
+``reconnect_interval`` seconds.
 
-Link states and the safe state (``docs/board-protocol.md``):
+Supervision (``docs/board-protocol.md``, "Link supervision"):
 
-* the link is *up* from the first good frame after connecting until the transport fails or no
-  good frame has arrived for ``heartbeat_timeout`` seconds (the board heartbeats every 20 ms);
-* each change is reported as :class:`LinkChanged`; the controller's answer to a lost link is
-  :meth:`kw_controller_node.fsm.ClutchFsm.link_lost` (both clutches engaged, latched);
+* the link is *up* from the first believed board heartbeat after connecting until the transport
+  fails or no believed heartbeat has arrived for ``heartbeat_timeout`` (50 ms; the board
+  heartbeats every 10 ms); each change is a :class:`LinkChanged`;
+* a fault the acceptance rules raise (lost events, a board restart, ...) is a :class:`BoardFault`,
+  and so are three the adapter sees itself: the board's heartbeat saying it holds its safe state
+  (``BOARD_SAFE_STATE``, on the change from not safe), clutches acknowledged or reported that
+  differ from the command (``CLUTCH_MISMATCH``: an ack at once, a heartbeat ``clutch_timeout``
+  after the command), and the adapter's own loop running later than ``heartbeat_timeout``
+  (``HOST_STALL``: the board has gone safe meanwhile);
 * when the link comes up again the adapter re-sends the last clutch command it was given, so
-  the board ends up in whatever the controller holds (after a loss: both engaged);
-* the board on its side engages both clutches when the host's heartbeat stops
-  (``BoardStatus.SAFE_STATE`` in its heartbeat), so a dead host or cable is safe as well.
-
-A simulated board (ROS topics instead of a wire) implements the same three hooks
-(``_connect``, ``_disconnect``, ``_read``/``_write``) or the public methods directly.
+  the board ends up in whatever the controller holds;
+* the board on its side engages both clutches when the host's heartbeat stops for its
+  ``host_timeout`` (50 ms), and says so in its heartbeat, so a dead host or cable is safe as well.
 """
 from __future__ import annotations
 
@@ -29,18 +32,20 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Callable, Deque, Optional, Union
 
+from kw_controller_node.fsm import FaultKind
+from kw_controller_node.protocol.acceptance import BoardSync, SyncCounters, Verdict
 from kw_controller_node.protocol.messages import (
-    U16, ClutchAck, ClutchCommandMsg, Heartbeat, Message, Sender, SwitchEvent)
+    BOARD_MESSAGES, U16, U32, BoardHeartbeat, ClutchAck, ClutchCommandMsg, HostHeartbeat, Message, SwitchEvent)
 from kw_controller_node.signals import ClutchCommand
 
 
 @dataclass(frozen=True)
 class SwitchReceived:
-    """A switch event from the board.
+    """A switch event from the board, believed.
 
-    ``host_ns``: time.monotonic_ns() when the frame was decoded. ``board_us``: the board's clock,
-    unwrapped to 64 bits. ``board_host_ns``: the board time mapped onto the host clock
-    (:class:`BoardClock`; the earliest the event could have reached the host).
+    ``host_ns``: time.monotonic_ns() when the frame was decoded. ``board_us``: the board's time on
+    the timeline of its boot (64 bits). ``board_host_ns``: the board time mapped onto the host
+    clock (the earliest the event could have reached the host).
     """
 
     event: SwitchEvent
@@ -67,56 +72,30 @@ class LinkChanged:
     host_ns: int
 
 
-BoardEvent = Union[SwitchReceived, AckReceived, LinkChanged]
+@dataclass(frozen=True)
+class BoardFault:
+    """Something on the link that leaves the controller unsure of who stands: ``kind`` (a doubt), in words ``detail``."""
+
+    kind: FaultKind
+    detail: str
+    host_ns: int
+
+
+BoardEvent = Union[SwitchReceived, AckReceived, LinkChanged, BoardFault]
 Listener = Callable[[BoardEvent], None]
-
-
-class BoardClock:
-    """Unwraps the board's 32-bit microsecond clock and maps it onto the host's monotonic clock.
-
-    The offset is the minimum of ``host_rx - board_time`` over the last ``window`` samples: the
-    transport only ever delays, so the lower envelope is the offset plus the smallest delay.
-    A backwards step (not a wrap) means the board restarted: the history is cleared.
-    """
-
-    def __init__(self, window: int = 64) -> None:
-        self._last32: Optional[int] = None
-        self._high = 0
-        self._offsets: Deque[int] = collections.deque(maxlen=window)
-        self.restarts = 0
-
-    def update(self, t_us32: int, host_ns: int) -> int:
-        """Take one board stamp received at ``host_ns``; return it unwrapped (64-bit microseconds)."""
-        if self._last32 is not None:
-            forward = (t_us32 - self._last32) & 0xFFFFFFFF
-            if forward >= 0x80000000:  # backwards: the board restarted
-                self.restarts += 1
-                self._high = 0
-                self._offsets.clear()
-            elif t_us32 < self._last32:  # wrapped
-                self._high += 1 << 32
-        self._last32 = t_us32
-        board_us = self._high + t_us32
-        self._offsets.append(host_ns - board_us * 1000)
-        return board_us
-
-    def to_host_ns(self, board_us: int) -> int:
-        """The host time of a board time (needs at least one :meth:`update`)."""
-        return board_us * 1000 + min(self._offsets)
 
 
 @dataclass
 class AdapterStats:
-    """Counters and figures of one adapter (cumulative since construction)."""
+    """Counters and figures of one adapter (cumulative since construction); the acceptance
+    counters (events lost, rejections by reason, restarts) are in ``BoardAdapter.sync.counters``."""
 
     connects: int = 0
     connect_failures: int = 0
     link_losses: int = 0
     frames_rx: int = 0
     frames_tx: int = 0
-    switch_events: int = 0
-    switch_events_lost: int = 0  # gaps in the board's switch-event sequence numbers
-    switch_duplicates: int = 0  # repeated or older sequence numbers, dropped
+    switch_events: int = 0  # believed
     acks: int = 0
     heartbeats_rx: int = 0
     heartbeats_tx: int = 0
@@ -124,39 +103,14 @@ class AdapterStats:
     write_errors: int = 0
     unexpected_messages: int = 0  # host-side messages arriving at the host
     bad_frames: int = 0  # as counted by the decoder
-    board_restarts: int = 0
-    board_safe_state: bool = False  # the last board heartbeat said it holds the safe state
+    faults: int = 0  # BoardFault events raised
+    host_stalls: int = 0
+    board_safe_state: bool = False  # the last believed board heartbeat said it holds the safe state
+    board_clutches: Optional[ClutchCommand] = None  # as the last believed board heartbeat reported them
     last_error: str = ""
+    last_rejection: str = ""
     latencies_s: Deque[float] = field(default_factory=lambda: collections.deque(maxlen=1000), repr=False)
     """Switch event (board time) to clutch command written, for commands sent with a cause."""
-
-
-class SwitchSequence:
-    """The board's switch-event sequence numbers (``mask`` wide, wrapping): a gap counts lost
-    events, a repeated or older number is a duplicate to drop. :meth:`reset` forgets the last
-    number, for a board (or simulator) that starts counting again."""
-
-    def __init__(self, mask: int, stats: AdapterStats) -> None:
-        """Numbers modulo ``mask + 1``; counts go to ``stats``."""
-        self.mask = mask
-        self.stats = stats
-        self.last: Optional[int] = None
-
-    def reset(self) -> None:
-        """Accept the next number, whatever it is."""
-        self.last = None
-
-    def accept(self, seq: int) -> bool:
-        """Whether the event numbered ``seq`` is new (counted) or a duplicate (counted, to drop)."""
-        if self.last is not None:
-            step = (seq - self.last) & self.mask
-            if step == 0 or step > self.mask >> 1:
-                self.stats.switch_duplicates += 1
-                return False
-            self.stats.switch_events_lost += step - 1
-        self.last = seq
-        self.stats.switch_events += 1
-        return True
 
 
 class LinkDown(OSError):
@@ -169,35 +123,40 @@ class BoardAdapter(ABC):
     Args:
         listener: called on the worker thread with each :data:`BoardEvent`.
         heartbeat_period: seconds between host heartbeats.
-        heartbeat_timeout: seconds without a good frame from the board before the link is lost.
+        heartbeat_timeout: seconds without a believed board heartbeat before the link is lost; also
+            how late the adapter's own loop may run before it reports ``HOST_STALL``.
+        clutch_timeout: seconds after a command by which the board's heartbeat must report it applied.
         reconnect_interval: seconds between attempts to reconnect.
     """
 
-    read_timeout = 0.01
+    read_timeout = 0.005
 
-    def __init__(self, listener: Listener, *, heartbeat_period: float = 0.05,
-                 heartbeat_timeout: float = 0.5, reconnect_interval: float = 0.2) -> None:
+    def __init__(self, listener: Listener, *, heartbeat_period: float = 0.01, heartbeat_timeout: float = 0.05,
+                 clutch_timeout: float = 0.1, reconnect_interval: float = 0.2) -> None:
         for name, value in (("heartbeat_period", heartbeat_period), ("heartbeat_timeout", heartbeat_timeout),
-                            ("reconnect_interval", reconnect_interval)):
+                            ("clutch_timeout", clutch_timeout), ("reconnect_interval", reconnect_interval)):
             if not value > 0:
                 raise ValueError(f"{name} must be > 0 s, got {value!r}")
         self.listener = listener
         self.heartbeat_period = heartbeat_period
         self.heartbeat_timeout = heartbeat_timeout
+        self.clutch_timeout = clutch_timeout
         self.reconnect_interval = reconnect_interval
         self.stats = AdapterStats()
-        self.clock = BoardClock()
+        self.sync = BoardSync()
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self._connected = False
         self._link_up = False
-        self._last_rx = 0.0
+        self._last_hb = 0.0
         self._cmd_seq = 0
         self._hb_seq = 0
         self._last_command: Optional[ClutchCommand] = None
-        self._sent_ns: "collections.OrderedDict[int, int]" = collections.OrderedDict()
-        self.switch_sequence = SwitchSequence(U16, self.stats)
+        self._last_sent: Optional[tuple[int, ClutchCommand, int]] = None  # seq, command, monotonic_ns written
+        self._mismatch_reported: Optional[int] = None  # seq of the command a mismatch was raised for
+        self._board_safe = True  # as the board's heartbeats say; a board that was not heard yet is safe
+        self._sent: "collections.OrderedDict[int, tuple[int, ClutchCommand]]" = collections.OrderedDict()
 
     # -- transport hooks -------------------------------------------------------------------
     @abstractmethod
@@ -226,6 +185,11 @@ class BoardAdapter(ABC):
     def last_command(self) -> Optional[ClutchCommand]:
         """The last clutch command given to :meth:`send_clutch_command` (re-sent on reconnect)."""
         return self._last_command
+
+    @property
+    def sync_counters(self) -> SyncCounters:
+        """What the acceptance rules saw: believed frames, events lost, restarts, rejections by reason."""
+        return self.sync.counters
 
     def open(self) -> None:
         """Start the worker thread (it connects, and keeps reconnecting until :meth:`close`)."""
@@ -270,15 +234,17 @@ class BoardAdapter(ABC):
             seq = self._cmd_seq
             self._cmd_seq = (seq + 1) & U16
             msg = ClutchCommandMsg(command, seq, None if cause is None else cause.event.seq)
-            self._sent_ns[seq] = time.monotonic_ns()  # before writing: the ack may beat us back
-            while len(self._sent_ns) > 256:
-                self._sent_ns.popitem(last=False)
+            sent_ns = time.monotonic_ns()  # before writing: the ack may beat us back
+            self._sent[seq] = (sent_ns, command)
+            while len(self._sent) > 256:
+                self._sent.popitem(last=False)
             try:
                 self._write(msg)
             except OSError as exc:
                 self.stats.write_errors += 1
                 self.stats.last_error = f"write: {exc}"
                 return None
+            self._last_sent = (seq, command, sent_ns)
             now = time.monotonic_ns()
             self.stats.frames_tx += 1
             self.stats.commands_sent += 1
@@ -297,6 +263,10 @@ class BoardAdapter(ABC):
         if up and self._last_command is not None:
             self.send_clutch_command(self._last_command)
 
+    def _fault(self, kind: FaultKind, detail: str) -> None:
+        self.stats.faults += 1
+        self.listener(BoardFault(kind, detail, time.monotonic_ns()))
+
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
@@ -308,8 +278,9 @@ class BoardAdapter(ABC):
                 continue
             self.stats.connects += 1
             self._connected = True
-            self.switch_sequence.reset()
-            self._last_rx = time.monotonic()
+            self.sync.reset()
+            self._board_safe = True
+            self._last_hb = time.monotonic()
             reason = "closed"
             try:
                 self._serve()
@@ -326,50 +297,85 @@ class BoardAdapter(ABC):
 
     def _serve(self) -> None:
         next_hb = 0.0
+        last_turn = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
+            if now - last_turn > self.heartbeat_timeout:
+                self.stats.host_stalls += 1
+                self._fault(FaultKind.HOST_STALL, f"the adapter's loop ran {now - last_turn:.3f} s late "
+                                                  f"(more than heartbeat_timeout {self.heartbeat_timeout} s)")
+            last_turn = now
             if now >= next_hb:
                 self._send_heartbeat()
                 next_hb = now + self.heartbeat_period
             for msg in self._read(min(self.read_timeout, self.heartbeat_period)):
                 self._dispatch(msg)
-            if self._link_up and time.monotonic() - self._last_rx > self.heartbeat_timeout:
-                self._set_link(False, f"no frame from the board for more than {self.heartbeat_timeout} s")
+            if self._link_up and time.monotonic() - self._last_hb > self.heartbeat_timeout:
+                self._set_link(False, f"no board heartbeat for more than {self.heartbeat_timeout} s")
+            self._check_clutches()
 
     def _send_heartbeat(self) -> None:
         with self._write_lock:
-            msg = Heartbeat(Sender.HOST, (time.monotonic_ns() // 1000) & 0xFFFFFFFF, self._hb_seq)
+            msg = HostHeartbeat(self._hb_seq, (time.monotonic_ns() // 1000) & U32)
             self._hb_seq = (self._hb_seq + 1) & U16
             self._write(msg)
         self.stats.heartbeats_tx += 1
         self.stats.frames_tx += 1
 
+    def _judge(self, verdict: Verdict) -> bool:
+        """Raise the verdict's fault, count its rejection; True if the frame is believed."""
+        if verdict.rejected is not None:
+            self.stats.last_rejection = verdict.detail
+        if verdict.fault is not None:
+            self._fault(verdict.fault, verdict.detail)
+        return verdict.accepted
+
     def _dispatch(self, msg: Message) -> None:
         host_ns = time.monotonic_ns()
         self.stats.frames_rx += 1
-        if isinstance(msg, (ClutchCommandMsg,)) or (isinstance(msg, Heartbeat) and msg.sender is Sender.HOST):
+        if not isinstance(msg, BOARD_MESSAGES):
             self.stats.unexpected_messages += 1  # our own kind of frame echoed back: not the board
             return
-        self._last_rx = time.monotonic()
-        self._set_link(True, "board heard")
-        if isinstance(msg, Heartbeat):
-            self.stats.heartbeats_rx += 1
-            self.stats.board_safe_state = bool(msg.status & 1)
-            self._clock_update(msg.t_us, host_ns)
-        elif isinstance(msg, SwitchEvent):
-            board_us = self._clock_update(msg.t_us, host_ns)
-            if not self.switch_sequence.accept(msg.seq):
+        if isinstance(msg, BoardHeartbeat):
+            if not self._judge(self.sync.heartbeat(msg, host_ns)):
                 return
-            self.listener(SwitchReceived(msg, host_ns, board_us, self.clock.to_host_ns(board_us)))
-        elif isinstance(msg, ClutchAck):
+            self.stats.heartbeats_rx += 1
+            self._last_hb = time.monotonic()
+            self.stats.board_safe_state, self.stats.board_clutches = msg.safe_state, msg.clutches
+            if msg.safe_state and not self._board_safe:
+                self._fault(FaultKind.BOARD_SAFE_STATE, "the board's heartbeat says it holds its safe state "
+                                                        "(it stopped hearing the host)")
+            self._board_safe = msg.safe_state
+            self._set_link(True, f"board heard (boot {msg.boot})")
+        elif isinstance(msg, SwitchEvent):
+            verdict = self.sync.switch(msg, host_ns)
+            if not self._judge(verdict):
+                return
+            self.stats.switch_events += 1
+            assert verdict.board_us is not None
+            self.listener(SwitchReceived(msg, host_ns, verdict.board_us, self.sync.to_host_ns(verdict.board_us)))
+        else:
+            if not self._judge(self.sync.ack(msg, host_ns)):
+                return
             self.stats.acks += 1
-            sent = self._sent_ns.get(msg.acked_seq)
-            self.listener(AckReceived(msg, host_ns, None if sent is None else (host_ns - sent) * 1e-9))
+            sent = self._sent.get(msg.acked_seq)
+            self.listener(AckReceived(msg, host_ns, None if sent is None else (host_ns - sent[0]) * 1e-9))
+            if sent is not None and msg.clutches != sent[1]:
+                self._mismatch(msg.acked_seq, f"the board acknowledged command {msg.acked_seq} with clutches "
+                                              f"{msg.clutches} instead of {sent[1]}")
 
-    def _clock_update(self, t_us: int, host_ns: int) -> int:
-        restarts = self.clock.restarts
-        board_us = self.clock.update(t_us, host_ns)
-        if self.clock.restarts != restarts:
-            self.stats.board_restarts += 1
-            self.switch_sequence.reset()  # a restarted board counts from scratch
-        return board_us
+    def _check_clutches(self) -> None:
+        """CLUTCH_MISMATCH when the board's heartbeat still reports other clutches ``clutch_timeout`` after a command."""
+        last, reported = self._last_sent, self.stats.board_clutches
+        if last is None or reported is None or self.stats.board_safe_state or not self._link_up:
+            return
+        seq, command, sent_ns = last
+        if reported != command and time.monotonic_ns() - sent_ns > self.clutch_timeout * 1e9:
+            self._mismatch(seq, f"the board reports clutches {reported} {self.clutch_timeout} s after "
+                                f"command {seq} asked for {command}")
+
+    def _mismatch(self, seq: int, detail: str) -> None:
+        if self._mismatch_reported == seq:
+            return
+        self._mismatch_reported = seq
+        self._fault(FaultKind.CLUTCH_MISMATCH, detail)

@@ -14,8 +14,10 @@ It offers the public surface of :class:`kw_controller_node.boards.base.BoardAdap
 * Switch events carry the simulator's board time. It is not mapped onto the host clock (the
   simulation may run slower or faster than real time), so the latency recorded is from the
   event's arrival to the clutch state published.
-* Sequence gaps are counted as lost events, repeated or older numbers dropped, as on a wire; a
-  switch id out of range is a bad frame (counted, logged, dropped).
+* Sequence numbers (32 bits) are judged as on a wire: a gap is lost events (a ``BoardFault``
+  ``EVENTS_LOST``), a repeated or older number is a duplicate, dropped; a switch id out of range
+  is a bad frame (counted, logged, dropped). The simulator states no boot: a new simulator is a
+  new publisher, and the numbering restarts when the link was down.
 """
 from __future__ import annotations
 
@@ -28,7 +30,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
 
-from kw_controller_node.boards.base import AdapterStats, LinkChanged, Listener, SwitchReceived, SwitchSequence
+from kw_controller_node.boards.base import AdapterStats, BoardFault, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.fsm import FaultKind
+from kw_controller_node.protocol.acceptance import Rejection, SyncCounters, serial_delta
 from kw_controller_node.protocol.messages import U16, U32, SwitchEvent
 from kw_controller_node.signals import ClutchCommand, Switch
 
@@ -73,7 +77,8 @@ class SimBoard:
         self._link_up = False
         self._last_command: Optional[ClutchCommand] = None
         self._cmd_seq = 0
-        self.switch_sequence = SwitchSequence(U32_SEQ, self.stats)
+        self.sync_counters = SyncCounters()
+        self._expected: Optional[int] = None  # the next switch-event number
         self._last_board: Optional[tuple[int, int]] = None  # (board us, host ns) of the last event
         self._pub = self._sub = self._timer = None
 
@@ -110,7 +115,7 @@ class SimBoard:
         self._link_up = up
         if not up:
             self.stats.link_losses += 1
-            self.switch_sequence.reset()  # a new simulator counts from scratch
+            self._expected = None  # a new simulator counts from scratch
         self.listener(LinkChanged(up, reason, time.monotonic_ns()))
 
     def _watch(self) -> None:
@@ -128,11 +133,28 @@ class SimBoard:
             self.stats.last_error = f"{self.switch_topic}: switch_id {msg.switch_id} is not 0..3"
             self.node.get_logger().warning(f"dropped a switch event: {self.stats.last_error}")
             return
-        if not self.switch_sequence.accept(msg.sequence):
+        if not self._in_sequence(msg.sequence, host_ns):
             return
+        self.stats.switch_events += 1
         self._last_board = (msg.board_time_us, host_ns)
         event = SwitchEvent(Switch(msg.switch_id), bool(msg.closed), msg.board_time_us & U32, msg.sequence & U16)
         self.listener(SwitchReceived(event, host_ns, msg.board_time_us, host_ns))
+
+    def _in_sequence(self, seq: int, host_ns: int) -> bool:
+        """Judge a switch-event number: False for a duplicate; a gap raises EVENTS_LOST."""
+        ahead = 0 if self._expected is None else serial_delta(seq, self._expected, 32)
+        if ahead < 0:
+            self.sync_counters.rejected[Rejection.DUPLICATE] += 1
+            self.stats.last_rejection = f"DUPLICATE: seq {seq} already seen (next expected {self._expected})"
+            return False
+        self.sync_counters.accepted += 1
+        if ahead:
+            self.sync_counters.events_lost += ahead
+            self.stats.faults += 1
+            self.listener(BoardFault(FaultKind.EVENTS_LOST, f"{self.switch_topic}: {ahead} switch event(s) before "
+                                     f"seq {seq} never arrived", host_ns))
+        self._expected = (seq + 1) & U32_SEQ
+        return True
 
     def send_clutch_command(self, command: ClutchCommand, cause: Optional[SwitchReceived] = None) -> Optional[int]:
         """Apply ``command`` by publishing it as the clutch state; return its sequence number.

@@ -1,21 +1,20 @@
-"""The board messages as CAN frames (11-bit ids; table in ``docs/board-protocol.md``).
+"""The board messages as CAN frames, protocol version 2 (11-bit ids; table in ``docs/board-protocol.md``).
 
-The CAN controller does framing and CRC, so a frame is just an id and a payload. Ids are a base
-(default 0x100, configurable so two robots can share a bus) plus an offset; lower ids win
-arbitration, so switch events and clutch commands come first. All fields little-endian.
+The CAN controller does framing and CRC, so a frame is an id and a payload: the id is a base
+(default 0x100, configurable so two robots can share a bus) plus the message's
+:class:`~kw_controller_node.protocol.messages.Kind`, the data the message's payload from
+:func:`~kw_controller_node.protocol.messages.pack` (the bytes a serial frame wraps). Lower ids win
+arbitration, so switch events and clutch commands come first. The protocol version travels in
+the board heartbeat's status byte.
 """
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 
-from kw_controller_node.protocol.messages import (
-    ClutchAck, ClutchCommandMsg, FrameError, Heartbeat, Message, Sender, SwitchEvent,
-    clutch_from_bits, command_bits, command_from_fields, switch_from_fields)
+from kw_controller_node.protocol.messages import PAYLOAD_LEN, FrameError, Kind, Message, pack, unpack
 
 DEFAULT_BASE_ID = 0x100
-OFF_SWITCH, OFF_COMMAND, OFF_ACK, OFF_BOARD_HEARTBEAT, OFF_HOST_HEARTBEAT = 0x0, 0x1, 0x2, 0x8, 0x9
-DLC = {OFF_SWITCH: 8, OFF_COMMAND: 5, OFF_ACK: 7, OFF_BOARD_HEARTBEAT: 7, OFF_HOST_HEARTBEAT: 7}
+_LENGTHS = {int(k): n for k, n in PAYLOAD_LEN.items()}
 
 
 def check_base_id(base_id: int) -> int:
@@ -26,38 +25,20 @@ def check_base_id(base_id: int) -> int:
 
 
 def encode(msg: Message, base_id: int = DEFAULT_BASE_ID) -> tuple[int, bytes]:
-    """One message as ``(arbitration id, payload)``."""
-    if isinstance(msg, SwitchEvent):
-        return base_id + OFF_SWITCH, struct.pack("<BBHI", msg.switch, int(msg.closed), msg.seq, msg.t_us)
-    if isinstance(msg, ClutchCommandMsg):
-        cause = 0 if msg.cause_seq is None else msg.cause_seq
-        return base_id + OFF_COMMAND, struct.pack("<BHH", command_bits(msg), msg.seq, cause)
-    if isinstance(msg, ClutchAck):
-        return base_id + OFF_ACK, struct.pack("<HBI", msg.acked_seq, msg.clutches.to_bits(), msg.t_us)
-    if isinstance(msg, Heartbeat):
-        off = OFF_BOARD_HEARTBEAT if msg.sender is Sender.BOARD else OFF_HOST_HEARTBEAT
-        return base_id + off, struct.pack("<HIB", msg.seq, msg.t_us, msg.status)
-    raise FrameError(f"encode: not a board message: {type(msg).__name__}")
+    """One message as ``(arbitration id, data)``."""
+    kind, payload = pack(msg)
+    return base_id + kind, payload
 
 
 def decode(arbitration_id: int, data: bytes, base_id: int = DEFAULT_BASE_ID) -> Message:
     """Decode one frame of ours; raises FrameError naming the id and field otherwise."""
-    off = arbitration_id - base_id
-    if off not in DLC:
+    kind = arbitration_id - base_id
+    if kind not in _LENGTHS:
         raise FrameError(f"can id 0x{arbitration_id:x}: not a board message id (base 0x{base_id:x})")
-    if len(data) != DLC[off]:
-        raise FrameError(f"can id 0x{arbitration_id:x}: expected {DLC[off]} data bytes, got {len(data)}")
-    if off == OFF_SWITCH:
-        switch, state, seq, t_us = struct.unpack("<BBHI", data)
-        return switch_from_fields(switch, state, t_us, seq)
-    if off == OFF_COMMAND:
-        bits, seq, cause = struct.unpack("<BHH", data)
-        return command_from_fields(bits, seq, cause)
-    if off == OFF_ACK:
-        acked, bits, t_us = struct.unpack("<HBI", data)
-        return ClutchAck(acked, clutch_from_bits(bits), t_us)
-    seq, t_us, status = struct.unpack("<HIB", data)
-    return Heartbeat(Sender.BOARD if off == OFF_BOARD_HEARTBEAT else Sender.HOST, t_us, seq, status)
+    try:
+        return unpack(kind, bytes(data))
+    except FrameError as exc:
+        raise FrameError(f"can id 0x{arbitration_id:x}: {exc}") from None
 
 
 @dataclass
@@ -96,13 +77,13 @@ class CanDecoder:
         if is_remote_frame:
             self.stats.remote_frames += 1
             return None
-        off = arbitration_id - self.base_id
-        if is_extended_id or off not in DLC:
+        kind = arbitration_id - self.base_id
+        if is_extended_id or kind not in _LENGTHS:
             self.stats.foreign += 1
             return None
-        if len(data) != DLC[off]:
+        if len(data) != _LENGTHS[kind]:
             self.stats.bad_length += 1
-            self.last_error = f"can id 0x{arbitration_id:x}: expected {DLC[off]} data bytes, got {len(data)}"
+            self.last_error = f"can id 0x{arbitration_id:x}: expected {_LENGTHS[kind]} data bytes, got {len(data)}"
             return None
         try:
             msg = decode(arbitration_id, bytes(data), self.base_id)

@@ -1,11 +1,18 @@
-"""The serial framing of the board messages (byte by byte in ``docs/board-protocol.md``).
+"""The serial framing of the board messages, protocol version 2 (byte by byte in ``docs/board-protocol.md``).
 
-Frame: ``A5 | type | len | seq (u16 LE) | payload (len bytes) | crc (u16 LE)``. The CRC is
-CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, not reflected, no final xor; check value of
-"123456789" = 0x29B1) over type, len, seq and payload. No byte stuffing: the decoder resyncs
-by length: it hunts for ``A5``, checks that type and length agree, waits for the whole frame,
-checks the CRC, and on any failure drops only that ``A5`` byte and hunts again, so a good frame
-right after garbage (or inside a bad frame's bytes) is still found.
+Frame: ``A5 | version (02) | kind | len | payload (len bytes) | crc (u32 LE)``; the payload is the
+message's payload of :func:`kw_controller_node.protocol.messages.pack`, the same bytes a CAN frame
+carries. The CRC is CRC-32 (IEEE 802.3, as ``binascii.crc32``: reflected polynomial 0xEDB88320,
+init and final xor 0xFFFFFFFF; check value of "123456789" = 0xCBF43926) over version, kind, len
+and payload. Version 1 used CRC-16, which accepted one random 16-byte string in about 1e5.
+
+No byte stuffing: the decoder resyncs by length. It hunts for ``A5``, checks version, kind and
+length, waits for the whole frame and checks the CRC. A candidate that fails drops only its
+``A5``; after a frame is accepted the hunt goes on from the byte after its ``A5``, and a candidate
+that starts inside that frame but ends after it is tried too, so no frame is ever hidden: not
+behind a rejected candidate, and not behind a truncated frame whose missing last byte happened
+to equal the next frame's ``A5`` (the truncated frame is then whole and right, and the next
+frame, which shares that byte, is found as well).
 """
 from __future__ import annotations
 
@@ -14,53 +21,25 @@ import struct
 from dataclasses import dataclass
 
 from kw_controller_node.protocol.messages import (
-    ClutchAck, ClutchCommandMsg, FrameError, Heartbeat, Message, Sender, SwitchEvent,
-    clutch_from_bits, command_bits, command_from_fields, switch_from_fields)
+    PAYLOAD_LEN, PROTOCOL_VERSION, FrameError, Kind, Message, pack, unpack)
 
 SOF = 0xA5
-HEADER = 5  # SOF, type, len, seq
-CRC_LEN = 2
-
-T_SWITCH, T_COMMAND, T_ACK, T_BOARD_HEARTBEAT, T_HOST_HEARTBEAT = 0x01, 0x02, 0x03, 0x04, 0x05
-PAYLOAD_LEN = {T_SWITCH: 6, T_COMMAND: 3, T_ACK: 5, T_BOARD_HEARTBEAT: 5, T_HOST_HEARTBEAT: 5}
+HEADER = 4  # SOF, version, kind, len
+CRC_LEN = 4
 MAX_FRAME = HEADER + max(PAYLOAD_LEN.values()) + CRC_LEN
+_LENGTHS = {int(k): n for k, n in PAYLOAD_LEN.items()}
 
 
-def crc16(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE of ``data`` (binascii.crc_hqx with init 0xFFFF)."""
-    return binascii.crc_hqx(data, 0xFFFF)
+def crc32(data: bytes) -> int:
+    """CRC-32 (IEEE 802.3) of ``data``."""
+    return binascii.crc32(data) & 0xFFFFFFFF
 
 
 def encode(msg: Message) -> bytes:
     """One message as one serial frame."""
-    if isinstance(msg, SwitchEvent):
-        ftype, seq, payload = T_SWITCH, msg.seq, struct.pack("<BBI", msg.switch, int(msg.closed), msg.t_us)
-    elif isinstance(msg, ClutchCommandMsg):
-        cause = 0 if msg.cause_seq is None else msg.cause_seq
-        ftype, seq, payload = T_COMMAND, msg.seq, struct.pack("<BH", command_bits(msg), cause)
-    elif isinstance(msg, ClutchAck):
-        ftype, seq, payload = T_ACK, msg.acked_seq, struct.pack("<BI", msg.clutches.to_bits(), msg.t_us)
-    elif isinstance(msg, Heartbeat):
-        ftype = T_BOARD_HEARTBEAT if msg.sender is Sender.BOARD else T_HOST_HEARTBEAT
-        seq, payload = msg.seq, struct.pack("<IB", msg.t_us, msg.status)
-    else:
-        raise FrameError(f"encode: not a board message: {type(msg).__name__}")
-    body = struct.pack("<BBH", ftype, len(payload), seq) + payload
-    return bytes([SOF]) + body + struct.pack("<H", crc16(body))
-
-
-def _decode_payload(ftype: int, seq: int, payload: bytes) -> Message:
-    if ftype == T_SWITCH:
-        switch, state, t_us = struct.unpack("<BBI", payload)
-        return switch_from_fields(switch, state, t_us, seq)
-    if ftype == T_COMMAND:
-        bits, cause = struct.unpack("<BH", payload)
-        return command_from_fields(bits, seq, cause)
-    if ftype == T_ACK:
-        bits, t_us = struct.unpack("<BI", payload)
-        return ClutchAck(seq, clutch_from_bits(bits), t_us)
-    t_us, status = struct.unpack("<IB", payload)
-    return Heartbeat(Sender.BOARD if ftype == T_BOARD_HEARTBEAT else Sender.HOST, t_us, seq, status)
+    kind, payload = pack(msg)
+    body = bytes([PROTOCOL_VERSION, kind, len(payload)]) + payload
+    return bytes([SOF]) + body + struct.pack("<I", crc32(body))
 
 
 @dataclass
@@ -69,8 +48,8 @@ class DecoderStats:
 
     bytes_in: int = 0
     frames: int = 0  # good frames decoded
-    skipped_bytes: int = 0  # bytes dropped while hunting for a frame
-    bad_header: int = 0  # A5 followed by an unknown type or a length that does not fit the type
+    skipped_bytes: int = 0  # bytes outside every good frame
+    bad_header: int = 0  # A5 followed by another version, an unknown kind or a length that does not fit it
     bad_crc: int = 0
     bad_payload: int = 0  # CRC good, but a field out of range
 
@@ -81,10 +60,11 @@ class DecoderStats:
 
 
 class SerialDecoder:
-    """A streaming decoder: feed it any bytes, get whole messages; it never raises on input."""
+    """A streaming decoder: feed it any bytes, get whole messages in order; it never raises on input."""
 
     def __init__(self) -> None:
         self._buf = bytearray()
+        self._floor = 0  # bytes of _buf before this index belong to a frame already decoded
         self.stats = DecoderStats()
         self.last_error = ""
 
@@ -92,51 +72,63 @@ class SerialDecoder:
         """Append ``data`` and return every complete message found, in order."""
         self.stats.bytes_in += len(data)
         self._buf += data
-        out: list[Message] = []
-        buf = self._buf
+        buf, out = self._buf, []
+        pos = 0  # where the hunt goes on
+        keep = len(buf)  # the first byte to keep for the next feed (an unfinished candidate)
         while True:
-            start = buf.find(SOF)
+            start = buf.find(SOF, pos)
             if start < 0:
-                self.stats.skipped_bytes += len(buf)
-                buf.clear()
+                self._skip(pos, len(buf))
                 break
-            if start:
-                self.stats.skipped_bytes += start
-                del buf[:start]
-            if len(buf) < 3:
+            self._skip(pos, start)
+            pos = start + 1
+            inside = start < self._floor  # a candidate inside a decoded frame: not garbage if it fails
+            if len(buf) - start < HEADER:
+                keep = start
                 break
-            ftype, length = buf[1], buf[2]
-            if PAYLOAD_LEN.get(ftype) != length:
-                self._reject("bad_header", f"type 0x{ftype:02x} with length {length}")
+            version, kind, length = buf[start + 1], buf[start + 2], buf[start + 3]
+            if version != PROTOCOL_VERSION or _LENGTHS.get(kind) != length:
+                if not inside:
+                    self._reject("bad_header", f"version {version}, kind 0x{kind:02x}, length {length}")
                 continue
-            total = HEADER + length + CRC_LEN
-            if len(buf) < total:
+            end = start + HEADER + length + CRC_LEN
+            if end <= self._floor:
+                continue  # wholly inside a decoded frame: a payload byte that looks like a start
+            if len(buf) < end:
+                keep = start
                 break
-            body = bytes(buf[1:HEADER + length])
-            (crc,) = struct.unpack_from("<H", buf, HEADER + length)
-            if crc != crc16(body):
-                self._reject("bad_crc", f"type 0x{ftype:02x}: crc 0x{crc:04x} != 0x{crc16(body):04x}")
+            body = bytes(buf[start + 1:start + HEADER + length])
+            (crc,) = struct.unpack_from("<I", buf, end - CRC_LEN)
+            if crc != crc32(body):
+                if not inside:
+                    self._reject("bad_crc", f"kind 0x{kind:02x}: crc 0x{crc:08x} != 0x{crc32(body):08x}")
                 continue
-            (seq,) = struct.unpack_from("<H", body, 2)
             try:
-                msg = _decode_payload(ftype, seq, body[4:])
+                msg = unpack(kind, body[3:])
             except FrameError as exc:
                 self.stats.bad_payload += 1
-                self.last_error = f"type 0x{ftype:02x}: {exc}"
-                del buf[:total]  # the CRC vouches for the frame's bounds: drop all of it
+                self.last_error = str(exc)
+                self._floor = end  # the CRC vouches for the frame's bounds: none of it is a start
+                pos = end
                 continue
-            del buf[:total]
             self.stats.frames += 1
             out.append(msg)
+            self._floor = end
+        del buf[:keep]
+        self._floor = max(0, self._floor - keep)
         return out
 
     def clear(self) -> None:
         """Drop a partial frame (after a reconnect); the dropped bytes count as skipped."""
-        self.stats.skipped_bytes += len(self._buf)
+        self._skip(0, len(self._buf))
         self._buf.clear()
+        self._floor = 0
+
+    def _skip(self, lo: int, hi: int) -> None:
+        """Count the bytes of [lo, hi) that no decoded frame covers as skipped."""
+        self.stats.skipped_bytes += max(0, hi - max(lo, self._floor))
 
     def _reject(self, counter: str, why: str) -> None:
         setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+        self.stats.skipped_bytes += 1  # its A5
         self.last_error = why
-        del self._buf[:1]  # drop the A5 only and hunt again from the next byte
-        self.stats.skipped_bytes += 1

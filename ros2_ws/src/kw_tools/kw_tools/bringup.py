@@ -36,7 +36,10 @@ STOP_TIMEOUT = 10.0
 STATUS_PERIOD = 0.5
 # ControllerState.fsm_state, in words.
 CONTROLLER_STATES = {0: "waits inner knee", 1: "waits inner heel", 2: "waits outer knee", 3: "waits outer heel",
-                     4: "FALLEN", 5: "LINK LOST"}
+                     4: "FALLEN", 5: "LINK LOST", 6: "SYNCING", 7: "DISARMED"}
+# Profiles whose controller bringup arms once the board link is up (the robot profiles start
+# disarmed unless --arm is given: arming is the user's call).
+ARMED_PROFILES = ("hil-serial", "hil-can")
 
 
 @dataclass
@@ -227,6 +230,32 @@ class Monitor:
                 raise BringupError(f"{node_name} refused {name}:={value}: {result.reason}")
         self.node.destroy_client(client)
 
+    def arm_controller(self, timeout: float) -> str:
+        """Once the controller's board link is up, call ``/controller/arm``; its answer, or BringupError."""
+        from std_srvs.srv import Trigger
+
+        deadline = time.monotonic() + timeout
+        while self.controller is None or not self.controller.link_up:
+            if time.monotonic() > deadline:
+                raise BringupError(f"kw_controller_node: board link not up within {timeout:g} s, not armed")
+            self.spin(0.05)
+        client = self.node.create_client(Trigger, "/controller/arm")
+        try:
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    raise BringupError(f"kw_controller_node: /controller/arm did not come up within {timeout:g} s")
+                self.spin(0.05)
+            future = client.call_async(Trigger.Request())
+            while not future.done():
+                if time.monotonic() > deadline:
+                    raise BringupError(f"kw_controller_node: no answer from /controller/arm within {timeout:g} s")
+                self.spin(0.05)
+        finally:
+            self.node.destroy_client(client)
+        if not future.result().success:
+            raise BringupError(f"kw_controller_node refused to arm: {future.result().message}")
+        return future.result().message
+
     def status(self, elapsed: float) -> str:
         """The one-line status."""
         parts = [f"t {elapsed:6.1f} s", f"steps {len(self.heel_times):4d}", f"falls {len(self.falls)}"]
@@ -383,6 +412,11 @@ def run(args: argparse.Namespace) -> int:
                             raise BringupError(f"the recorder did not subscribe to {spec.ready_topic} within {args.timeout:g} s")
                         monitor.spin(0.05)
                 monitor.set_parameters(spec.name, spec.late_parameters, args.timeout)
+        if args.arm or (args.profile in ARMED_PROFILES and not args.no_arm):
+            print(f"[bringup] /controller/arm: {monitor.arm_controller(args.timeout)}", flush=True)
+        elif any(spec.name == "kw_controller_node" for spec in nodes):
+            print("[bringup] the controller is disarmed (both clutches engaged); arm it with /controller/arm "
+                  "(std_srvs/Trigger), or start with --arm", flush=True)
         start = time.monotonic()
         last_status = 0.0
         interactive = sys.stdout.isatty()
@@ -434,6 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="an extra node parameter, e.g. kw_sim_node:real_time_factor:=2.0 (repeatable)")
     parser.add_argument("--no-record", action="store_true", help="do not record the topics")
+    arming = parser.add_mutually_exclusive_group()
+    arming.add_argument("--arm", action="store_true", help="arm the controller once its board link is up "
+                        "(default in hil-serial and hil-can; it walks from the next heel strike)")
+    arming.add_argument("--no-arm", action="store_true", help="leave the controller disarmed")
     parser.add_argument("--run-dir", type=Path, default=None, help="the run folder (default runs/<time>-<profile>)")
     parser.add_argument("--timeout", type=float, default=60.0, help="s to wait for each node's topics (default 60)")
     return parser
