@@ -20,9 +20,11 @@ from builtin_interfaces.msg import Time
 from kw_msgs.msg import ClutchState, GaitEvent, SwitchEvent, WalkerState as WalkerStateMsg
 from kw_msgs.srv import SetWalkerState, StepWalker
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -96,6 +98,8 @@ PARAMETERS = (
     Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS, read_only=True),
     Param("auto_reset", False, "after a fall, reset to initial_state"),
     Param("auto_reset_delay", 1.0, "wall time from a fall to the automatic reset, s", limits=(0.0, 60.0)),
+    Param("max_step_request", 10000, "most heel strikes one /walker/step request may ask for",
+          limits=(1, 1_000_000)),
 )
 
 
@@ -108,6 +112,15 @@ def stamp(t: float) -> Time:
 def board_time_us(t: float) -> int:
     """The simulated board's clock at simulation time ``t``: microseconds since the start."""
     return int(round(t * 1e6))
+
+
+@dataclass
+class _StepRequest:
+    """A /walker/step request being walked: its goal step index, and its answer once done."""
+
+    goal: int
+    # (success, message, step index, simulation time) when the request ends.
+    done: Future
 
 
 @dataclass
@@ -154,7 +167,9 @@ class SimNode(Node):
         self.create_service(SetWalkerState, "/walker/set_state", self._srv_set_state)
         self.create_service(Trigger, "/walker/pause", self._srv_pause)
         self.create_service(Trigger, "/walker/resume", self._srv_resume)
-        self.create_service(StepWalker, "/walker/step", self._srv_step)
+        # A coroutine callback holds its callback group until it returns: in the node's default
+        # (mutually exclusive) group a waiting step request would stop the timer that walks it.
+        self.create_service(StepWalker, "/walker/step", self._srv_step, callback_group=ReentrantCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.switch_sequence = 0
@@ -165,6 +180,7 @@ class SimNode(Node):
             self.get_logger().info("clutch knees: waiting for the first /board/clutch_state before walking")
         self._restart_sampling()
         self._fall_wall_time: Optional[float] = None
+        self._stepping: Optional[_StepRequest] = None
         self._timer = self.create_timer(self._tick_period(), self._tick)
         self.get_logger().info(
             f"walking from {self._describe_state()} ({self.config.model}, {self.config.integrator} integrator, "
@@ -244,6 +260,9 @@ class SimNode(Node):
         self.clock.rebase(self.walker.time)
 
     def _tick(self) -> None:
+        if self._stepping is not None:
+            self._step_on()
+            return
         if self.clock.paused:
             return
         factor = self._value("real_time_factor")
@@ -390,6 +409,8 @@ class SimNode(Node):
 
     def _reset_to(self, state: WalkerState, stance: LegPair) -> None:
         self.walker.reset(state, stance=stance, time=self.walker.time)
+        # A reset numbers the steps from 0 again: a running step request ends here.
+        self._end_step_request(False, f"interrupted by a reset at step {self.walker.step}")
         self._fall_wall_time = None
         self._restart_sampling()
 
@@ -435,23 +456,55 @@ class SimNode(Node):
         response.success, response.message = True, f"resumed at t = {self.walker.time:.6f} s"
         return response
 
-    def _srv_step(self, request: StepWalker.Request, response: StepWalker.Response) -> StepWalker.Response:
+    async def _srv_step(self, request: StepWalker.Request, response: StepWalker.Response) -> StepWalker.Response:
+        """Walk ``request.steps`` heel strikes and answer at the last one (docs/sim_node.md).
+
+        The steps are walked by the timer, a chunk of simulation time per callback, published as
+        they go; this coroutine waits for them without holding the executor, so the node's other
+        services and parameters answer meanwhile. Refused (success false, at once): 0 steps, more
+        than ``max_step_request``, a fallen walker, another step request still running. A fall or
+        a reset (/walker/reset, /walker/set_state) ends the request early with success false. Pause
+        and resume do not stop it; they say whether real-time walking follows the answer.
+        """
+        bound = self._value("max_step_request")
         if request.steps == 0:
-            response.success, response.message = False, "steps: 0 steps asked; expected at least 1"
+            reason = "steps: 0 steps asked; expected at least 1"
+        elif request.steps > bound:
+            reason = f"steps: {request.steps} steps asked; at most max_step_request = {bound} per request"
         elif self.walker.fallen:
-            response.success, response.message = False, "the walker has fallen: reset it first"
+            reason = "the walker has fallen: reset it first"
+        elif self._stepping is not None:
+            reason = f"a step request is still running (to step {self._stepping.goal}); wait for its answer"
         else:
-            goal = self.walker.step + request.steps
-            # Publish as it goes, in bounded chunks of simulation time, until the steps are done.
-            while self.walker.step < goal and not self.walker.fallen:
-                self._advance(self.walker.time + 1.0, heel_strikes=goal - self.walker.step)
-            self.clock.rebase(self.walker.time)
-            response.success = not self.walker.fallen
-            response.message = (f"walked to step {self.walker.step}" if response.success
-                                else f"fell at step {self.walker.step}")
-        response.step_index = self.walker.step
-        response.sim_time = stamp(self.walker.time)
+            reason = None
+        if reason is not None:
+            result = (False, reason, self.walker.step, self.walker.time)
+        else:
+            self._stepping = _StepRequest(self.walker.step + request.steps, Future())
+            result = await self._stepping.done
+        response.success, response.message, response.step_index, t = result
+        response.sim_time = stamp(t)
         return response
+
+    def _step_on(self) -> None:
+        """Walk a chunk of the running step request; answer it at its last heel strike or a fall."""
+        goal = self._stepping.goal
+        # With clutch knees, short chunks: the board's clutch states come in between them.
+        chunk = MAX_CATCH_UP_CLUTCH if self.config.knee_mode == "clutch" else FAST_CHUNK
+        self._advance(self.walker.time + chunk, heel_strikes=goal - self.walker.step)
+        if self.walker.fallen:
+            self._end_step_request(False, f"fell at step {self.walker.step}")
+        elif self.walker.step >= goal:
+            self._end_step_request(True, f"walked to step {self.walker.step}")
+
+    def _end_step_request(self, success: bool, message: str) -> None:
+        """Answer the running step request, if any, with the walker's step and time now."""
+        if self._stepping is None:
+            return
+        # Real-time walking (when not paused) goes on from here, not from where the request began.
+        self.clock.rebase(self.walker.time)
+        self._stepping.done.set_result((success, message, self.walker.step, self.walker.time))
+        self._stepping = None
 
     # -- clutch mode -----------------------------------------------------------------------------------
     def _on_clutch_state(self, msg: ClutchState) -> None:
