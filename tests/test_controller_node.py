@@ -16,13 +16,12 @@ from typing import Iterator, Optional
 import pytest
 
 from harness import ProcessGroup, _mapped_shm_bases, _SHM_BASE, fastdds_shm_files, wait_until
+from kw_msgs.msg import ControllerState
 
 INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
 STRIDE = [INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT]
-START_CLUTCHES = (False, True)  # waiting for the inner kneestrike: inner free, outer locked
+START_CLUTCHES = (False, True)  # after the outer foot landed: inner free (swings), outer locked (stands)
 SAFE = (True, True)
-FALLEN = 4  # ControllerState.FALLEN
-LINK_LOST = 5  # ControllerState.LINK_LOST
 TIMEOUT = 20.0  # generous: the machine stalls at times
 CAN_GROUP = "239.74.163.9"
 
@@ -75,6 +74,17 @@ class Watch:
     def state(self):
         """The last /controller/state."""
         return self.states[-1] if self.states else None
+
+    def arm_and_sync(self) -> None:
+        """Arm (SYNCING, both clutches engaged), then land the outer foot: the machine walks, inner swinging."""
+        from kw_msgs.msg import ControllerState
+
+        assert self.call("arm").success
+        self.until(lambda: self.state.armed and self.state.fsm_state == ControllerState.SYNCING, "armed: syncing")
+        assert self.clutches() == SAFE  # nothing released before a heel strike
+        self.switch(OUTER_FOOT)
+        self.wait_clutches(START_CLUTCHES, "synchronised by the outer landing")
+        self.until(lambda: self.state.fsm_state == INNER_KNEE, "walking: waiting for the inner knee")
 
     def until(self, cond, what: str, timeout: float = TIMEOUT) -> None:
         """Spin until ``cond`` holds."""
@@ -218,20 +228,23 @@ def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None
     emulator, reach = start_emulator(processes, "emulator", wire, tmp_path)
     controller = start_controller(processes, *reach)
     watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
-    watch.wait_clutches(START_CLUTCHES, "armed at start")
-    assert watch.state.armed and watch.state.board == wire and watch.state.fsm_state == INNER_KNEE
+    # Disarmed at start: both clutches engaged, whatever the board reports.
+    watch.wait_clutches(SAFE, "disarmed at start")
+    assert not watch.state.armed and watch.state.board == wire and watch.state.fsm_state == ControllerState.DISARMED
+    watch.arm_and_sync()
 
     seen = watch.stride(STRIDE)
     assert seen == [(True, True), (True, False), (True, True), (False, True)]
     watch.until(lambda: watch.state.steps == 2, "two steps counted")
-    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 4, "four caused commands")
+    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 5, "five caused commands")
     s = watch.state
     assert (s.fsm_state, s.switch_events, s.faults, s.falls, s.bad_frames) == (INNER_KNEE, 4, 0, 0, 0)
+    assert (s.frames_rejected, s.events_lost) == (0, 0)
     assert tuple(s.clutch_engaged) == START_CLUTCHES and s.last_fault == ""
     assert 0 < s.last_latency < 1.0
 
     # Every command the board applied was published by the controller, same sequence number and state.
-    caused = [c for c in watch.commands if c.trigger_board_time_us > 0]
+    caused = [c for c in watch.commands if c.trigger_board_time_us > 0][1:]  # after the synchronising one
     assert [tuple(bool(x) for x in c.engage) for c in caused] == thesis_clutches(STRIDE)
     by_seq = {c.sequence: tuple(bool(x) for x in c.engage) for c in watch.commands}
     applied = [cs for cs in watch.clutch_states if cs.command_sequence in by_seq]
@@ -244,16 +257,16 @@ def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None
     # The inner foot lands while the machine waits for the inner knee: a bent-knee landing.
     watch.switch(INNER_FOOT)
     watch.until(lambda: watch.state.falls == 1, "a fall counted")
-    assert watch.state.fsm_state == FALLEN and "BENT_KNEE_LANDING" in watch.state.last_fault
+    assert watch.state.fsm_state == ControllerState.FALLEN and "BENT_KNEE_LANDING" in watch.state.last_fault
     watch.wait_clutches(SAFE, "after the fall")
     assert not watch.call("arm").success  # latched until reset
     assert watch.call("reset").success
     watch.until(lambda: not watch.state.armed and watch.state.faults == 0, "reset: disarmed, counters cleared")
-    assert watch.call("arm").success
-    watch.wait_clutches(START_CLUTCHES, "armed again")
+    watch.arm_and_sync()
 
-    watch.until(lambda: watch.status("latency") is not None and status_values(watch.status("latency"))["count"] == "5",
-                "diagnostics with five latencies")
+    # Latencies: the two synchronising landings, the stride and the fall.
+    watch.until(lambda: watch.status("latency") is not None and status_values(watch.status("latency"))["count"] == "7",
+                "diagnostics with seven latencies")
     lat = status_values(watch.status("latency"))
     assert 0 < float(lat["median_s"]) <= float(lat["p99_s"]) < 1.0
     assert status_values(watch.status("board link"))["link_up"] == "True"
@@ -266,16 +279,17 @@ def test_sim_board(processes, ros_client) -> None:
     board times and sequence numbers reach the commands unchanged; a bounce is filtered."""
     watch = Watch(ros_client)
     controller = start_controller(processes, "-p", "board:=sim", "-p", "debounce:=0.01")
-    watch.wait_clutches(START_CLUTCHES, "armed at start (transient local clutch state)")
+    watch.wait_clutches(SAFE, "disarmed at start (transient local clutch state)")
     watch.until(lambda: watch.state is not None and watch.state.link_up, "link up (a switch publisher exists)")
+    watch.arm_and_sync()
     seen = watch.stride(STRIDE)
     assert seen == thesis_clutches(STRIDE)
-    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 4, "four caused commands")
+    watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 5, "five caused commands")
     caused = [c for c in watch.commands if c.trigger_board_time_us > 0]
-    assert [c.trigger_board_time_us for c in caused] == [1_000_000 + i * 250_000 for i in range(1, 5)]
-    assert [c.trigger_sequence for c in caused] == [1, 2, 3, 4]
+    assert [c.trigger_board_time_us for c in caused] == [1_000_000 + i * 250_000 for i in range(1, 6)]
+    assert [c.trigger_sequence for c in caused] == [1, 2, 3, 4, 5]
     # The inner knee closes, then bounces 2 ms (board time) later: inside the 10 ms window.
-    t = 1_000_000 + 5 * 250_000
+    t = 1_000_000 + 6 * 250_000
     watch.switch(INNER_KNEE, True, t)
     watch.wait_clutches(SAFE, "after the inner kneestrike")
     watch.switch(INNER_KNEE, False, t + 1000)
@@ -293,7 +307,7 @@ def test_bad_parameters_refused(processes, ros_client) -> None:
     controller = start_controller(processes, "-p", "board:=sim")
     watch.until(lambda: watch.state is not None, "the first state")
     for name, value, words in (("debounce", -1.0, "debounce"), ("board", "usb", "board"),
-                               ("start_state", 7, "start_state"), ("debounce", "fast", "debounce")):
+                               ("heartbeat_timeout", 0.0, "heartbeat_timeout"), ("debounce", "fast", "debounce")):
         result = watch.set_parameter(name, value)
         assert not result.successful, (name, value)
         assert words in result.reason or "read-only" in result.reason or "type" in result.reason.lower(), result.reason
@@ -312,18 +326,19 @@ def test_bad_parameters_refused(processes, ros_client) -> None:
 
 def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path) -> None:
     """The emulator is killed: the controller reports the link down, holds the safe state and says so
-    in /diagnostics; a new emulator on the same port link brings the link back, and after reset and
-    arm the walk goes on."""
+    in /diagnostics; a new emulator on the same port link brings the link back, the machine syncs
+    again at the next heel strike, and the walk goes on."""
     watch = Watch(ros_client)
     emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
     controller = start_controller(processes, *reach)
     watch.until(lambda: watch.state is not None and watch.state.link_up, "the link up")
-    watch.wait_clutches(START_CLUTCHES, "armed at start")
+    watch.arm_and_sync()
 
     crashed_files.update(kill(emulator))
     watch.until(lambda: not watch.state.link_up, "the link reported down")
     s = watch.state
-    assert s.fsm_state == LINK_LOST and tuple(s.clutch_engaged) == SAFE and "LINK_LOST" in s.last_fault
+    assert s.fsm_state == ControllerState.LINK_LOST and tuple(s.clutch_engaged) == SAFE
+    assert "LINK_LOST" in s.last_fault
     assert s.faults == 1 and s.falls == 0
     watch.until(lambda: watch.status("board link") is not None
                 and status_values(watch.status("board link"))["link_up"] == "False", "diagnostics: link down")
@@ -335,19 +350,49 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     emulator2, _ = start_emulator(processes, "emulator2", "serial", tmp_path)
     watch.until(lambda: watch.state.link_up, "the link back up with the new emulator")
     watch.until(lambda: len(watch.clutch_states) > n_states and watch.clutches() == SAFE, "the new board in the safe state")
-    assert watch.state.fsm_state == LINK_LOST  # still latched: an operator resets
-    assert watch.call("reset").success and watch.call("arm").success
-    watch.wait_clutches(START_CLUTCHES, "armed again")
+    watch.until(lambda: watch.state.fsm_state == ControllerState.SYNCING, "armed, syncing after the link came back")
+    watch.switch(OUTER_FOOT)
+    watch.wait_clutches(START_CLUTCHES, "synchronised by a landing")
 
     # A burst of corrupted frames from the board: counted, the node goes on.
     assert watch.set_parameter("corruption", 0.5, node="kw_board_emulator").successful
     watch.until(lambda: watch.state.bad_frames >= 5, "bad frames counted by the controller")
     assert watch.set_parameter("corruption", 0.0, node="kw_board_emulator").successful
+    ros_client.spin_for(1.0)  # the last frames of the burst judged, the state settled
     watch.until(lambda: watch.state.link_up, "the link up after the burst")
-    if watch.state.fsm_state in (FALLEN, LINK_LOST):  # the burst may have been long enough to lose the link
-        assert watch.call("reset").success and watch.call("arm").success
-        watch.wait_clutches(START_CLUTCHES, "armed after the burst")
+    if watch.state.fsm_state != INNER_KNEE:  # the burst may have lost events or the link: both engaged, syncing
+        assert watch.state.fsm_state in (ControllerState.SYNCING, ControllerState.LINK_LOST), watch.state
+        assert watch.clutches() == SAFE
+        watch.until(lambda: watch.state.fsm_state == ControllerState.SYNCING, "syncing after the burst")
+        watch.switch(OUTER_FOOT)
+        watch.wait_clutches(START_CLUTCHES, "synchronised after the burst")
     assert watch.stride(STRIDE[:2]) == thesis_clutches(STRIDE[:2])
     assert controller.running()
     controller.stop_and_check()
     emulator2.stop_and_check()
+
+
+@pytest.mark.parametrize("wire, params, words", [
+    ("serial", ["-p", "board:=serial", "-p", "serial_port:=/nonexistent/ttyKW9"], "serial_port '/nonexistent/ttyKW9'"),
+    ("serial", ["-p", "board:=serial", "-p", "serial_port:=/dev/null"], "serial_port '/dev/null'"),
+    ("can", ["-p", "board:=can", "-p", "can_interface:=no_such_interface"], "can_interface 'no_such_interface'"),
+])
+def test_an_unusable_wire_is_loud(wire, params, words, processes, ros_client) -> None:
+    """A wire that cannot be opened: on the console at once and again, naming the parameter; NOT READY in
+    /diagnostics; the node keeps trying. With exit_on_wire_error it exits 2 with the same words."""
+    watch = Watch(ros_client)
+    controller = start_controller(processes, *params)
+    wait_until(lambda: words in controller.log() and "NOT READY" in controller.log(), TIMEOUT, "the console line")
+    first = controller.log().count("NOT READY")
+    watch.until(lambda: watch.status("board link") is not None, "diagnostics")
+    link = watch.status("board link")
+    assert link.level == b"\x02" and link.message.startswith("NOT READY") and words in link.message
+    assert not watch.state.link_up and not watch.state.armed
+    assert not watch.call("arm").success  # nothing to arm without a board
+    wait_until(lambda: controller.log().count("NOT READY") > first, TIMEOUT, "the console line repeated")
+    controller.stop_and_check()
+
+    strict = processes.start("strict", "kw_controller_node", "--ros-args", *params, "-p", "exit_on_wire_error:=true")
+    strict.process.wait(TIMEOUT)
+    assert strict.process.returncode == 2, strict.log()
+    assert words in strict.log() and "refused to start" in strict.log()

@@ -8,9 +8,9 @@ import time
 import can
 import pytest
 
-from kw_controller_node.boards.base import AckReceived, SwitchReceived
+from kw_controller_node.boards.base import AckReceived, BoardFault, SwitchReceived
 from kw_controller_node.emulator import FaultInjection, SerialPtyLink
-from kw_controller_node.fsm import ClutchFsm, FsmState
+from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmState
 from kw_controller_node.protocol import serial_frames
 from kw_controller_node.protocol.messages import SwitchEvent
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
@@ -31,13 +31,17 @@ def test_switch_events_and_commands_round_trip(rig: Rig) -> None:
     assert rig.emulator.clutches == ClutchCommand(False, True)
     assert rig.clutches[-1] == ClutchCommand(False, True)
     assert 0 < rig.adapter.stats.latencies_s[-1] < TIMEOUT
-    assert rig.adapter.stats.switch_events_lost == 0 and rig.adapter.stats.bad_frames == 0
+    assert rig.adapter.sync_counters.events_lost == 0 and rig.adapter.stats.bad_frames == 0
+    assert rig.adapter.sync_counters.rejected_total == 0 and rig.adapter.stats.faults == 0
 
 
 def test_fsm_drives_the_board_through_two_strides(rig: Rig) -> None:
     # No debounce: the test strides far faster than a walker (a stride takes about a second).
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=0, armed=True)
-    rig.adapter.send_clutch_command(fsm.command)
+    fsm = ClutchFsm(debounce_us=0)
+    fsm.arm()
+    rig.emulator.switch(Switch.OUTER_FOOT, True)  # the outer foot lands: the machine knows who stands
+    ev = rig.next_event(SwitchReceived)
+    rig.adapter.send_clutch_command(fsm.on_switch(ev.event.switch, ev.event.closed, ev.board_us).command, cause=ev)
     assert rig.wait(lambda: rig.emulator.clutches == ClutchCommand(False, True))
     # The thesis's cycle, written out: (switch, clutches after it).
     cycle = [(Switch.INNER_KNEE, ClutchCommand(True, True)), (Switch.INNER_FOOT, ClutchCommand(True, False)),
@@ -68,12 +72,12 @@ def test_lost_and_corrupted_frames_are_counted_and_never_crash(tmp_path) -> None
                 time.sleep(0.0005)
             r.emulator.faults = FaultInjection()
             last = r.emulator.switch(Switch.INNER_KNEE, True)
-            assert r.wait(lambda: r.adapter.stats.switch_events > 0 and r.adapter.switch_sequence.last == last.seq)
-            st, es = r.adapter.stats, r.emulator.stats
+            assert r.wait(lambda: r.adapter.sync.expected == (last.seq + 1) & 0xFFFF)
+            st, es, sync = r.adapter.stats, r.emulator.stats, r.adapter.sync_counters
             # Every event either arrived or is counted as lost (corrupted ones fail the CRC / are error frames).
-            assert st.switch_events + st.switch_events_lost == n + 2, (kind, st, es)
+            assert st.switch_events + sync.events_lost == n + 2, (kind, st, es)
             assert es.frames_dropped > 0 and es.frames_corrupted > 0
-            assert st.switch_events_lost > 0
+            assert sync.events_lost > 0 and sync.rejected_total == 0
             if kind == "serial":
                 assert st.bad_frames > 0
             else:
@@ -93,11 +97,10 @@ def test_serial_garbage_on_the_wire(tmp_path) -> None:
     try:
         assert r.adapter.wait_link(TIMEOUT)
         rng = random.Random(3)
-        good = SwitchEvent(Switch.OUTER_FOOT, True, 1234, 4321)
         for _ in range(50):
             os.write(link._master, bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 60))))
-        os.write(link._master, serial_frames.encode(good) + b"\xa5\x01\x06")  # and a truncated frame
-        os.write(link._master, serial_frames.encode(good))
+        os.write(link._master, serial_frames.encode(SwitchEvent(Switch.OUTER_FOOT, True, 1, 1))[:9])  # truncated
+        good = r.emulator.switch(Switch.OUTER_FOOT, True)
         ev = r.next_event(SwitchReceived)
         assert ev.event == good
         assert r.adapter.decoder.stats.skipped_bytes > 0 and r.adapter.link_up
@@ -115,7 +118,7 @@ def test_can_foreign_malformed_and_error_frames_are_skipped(tmp_path) -> None:
         link = r.emulator.link
         link.send_raw(can.Message(arbitration_id=0x7FF, data=b"\x00" * 8, is_extended_id=False))  # foreign
         link.send_raw(can.Message(arbitration_id=0x100, data=b"\x00" * 3, is_extended_id=False))  # short
-        link.send_raw(can.Message(arbitration_id=0x100, data=b"\x07\x00" + b"\x00" * 6, is_extended_id=False))
+        link.send_raw(can.Message(arbitration_id=0x100, data=b"\x10\x00" + b"\x00" * 6, is_extended_id=False))
         link.send_raw(can.Message(arbitration_id=0x100, is_error_frame=True, is_extended_id=False))
         link.send_raw(can.Message(arbitration_id=0x12345, data=b"", is_extended_id=True))
         ev = r.emulator.switch(Switch.INNER_FOOT, True)
@@ -157,12 +160,13 @@ def test_serial_port_removed_and_restored(tmp_path) -> None:
 
 
 def test_missing_board_heartbeat_is_a_lost_link_and_fsm_goes_safe(rig: Rig) -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, armed=True)
+    fsm = ClutchFsm()
+    fsm.arm()
     rig.emulator.faults = FaultInjection(loss=1.0)  # the board goes silent; the wire stays
     down = rig.next_link(False)
-    assert "no frame" in down.reason
+    assert "no board heartbeat" in down.reason
     r = fsm.link_lost()
-    assert r.command == SAFE_CLUTCHES and fsm.state is FsmState.LINK_LOST
+    assert fsm.command == SAFE_CLUTCHES and fsm.state is FsmState.LINK_LOST and r.fault is FaultKind.LINK_LOST
 
 
 def test_board_goes_safe_when_the_host_stops(tmp_path) -> None:
@@ -179,6 +183,43 @@ def test_board_goes_safe_when_the_host_stops(tmp_path) -> None:
         assert r.emulator.stats.host_losses == 1
     finally:
         r.emulator.stop()
+
+
+@pytest.mark.parametrize("kind", ["serial", "can"])
+def test_a_stalled_host_sees_the_board_safe_state_and_the_clutch_mismatch(kind: str, tmp_path) -> None:
+    # The host's loop stops for 0.3 s (a VM or process stall): its heartbeat stops, the board takes
+    # its safe state; when the loop runs again it reports its own stall, reads the board's safe
+    # state, and, since the board holds both clutches engaged, not the command, a mismatch.
+    # Default timing: 50 ms on both sides.
+    rig = make_rig(kind, tmp_path)
+    rig.emulator.start()
+    rig.adapter.open()
+    try:
+        _stall_and_collect_faults(rig)
+    finally:
+        rig.adapter.close()
+        rig.emulator.stop()
+
+
+def _stall_and_collect_faults(rig: Rig) -> None:
+    assert rig.adapter.wait_link(TIMEOUT)
+    rig.adapter.send_clutch_command(ClutchCommand(False, True))
+    assert rig.wait(lambda: rig.emulator.clutches == ClutchCommand(False, True))
+    read = rig.adapter._read
+    stalled = []
+
+    def stall_once(timeout: float):
+        if not stalled:
+            stalled.append(True)
+            time.sleep(0.3)
+        return read(timeout)
+
+    rig.adapter._read = stall_once
+    kinds = set()
+    deadline = time.monotonic() + TIMEOUT
+    while not {FaultKind.HOST_STALL, FaultKind.BOARD_SAFE_STATE, FaultKind.CLUTCH_MISMATCH} <= kinds:
+        kinds.add(rig.next_event(BoardFault, max(0.01, deadline - time.monotonic())).kind)
+    assert rig.emulator.stats.host_losses == 1 and rig.adapter.stats.host_stalls == 1
 
 
 def test_can_failed_bus_and_dead_notifier_are_rebuilt(tmp_path) -> None:

@@ -34,8 +34,8 @@ def test_udp_multicast_across_processes() -> None:
     sides = {d["side"]: d for d in (json.loads(line) for line in run.stdout.splitlines() if line.startswith("{"))}
     host, board = sides["host"], sides["board"]
     assert host["link_up"] and host["faults"] == 0
-    assert host["switches"] == [0, 1, 2, 3] * 2
-    # The board's clutch outputs: the initial command, then the thesis cycle twice.
+    assert host["switches"] == [3] + [0, 1, 2, 3] * 2
+    # The board's clutch outputs: the landing releases the inner pair, then the thesis cycle twice.
     cycle = [[True, True], [True, False], [True, True], [False, True]]
     assert board["clutches"] == [[False, True]] + cycle * 2
     # udp_multicast loops our own frames back: they are recognised and skipped.

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from kw_sim_node.joints import LegPair
-from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmError, FsmState, Outcome
+from kw_controller_node.fsm import DOUBTS, ClutchFsm, FaultKind, FsmError, FsmState, Outcome
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
 IK, IF, OK, OF = Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT
@@ -17,8 +17,21 @@ def test_switch_values_are_stable() -> None:
     assert IK.is_knee and not IF.is_knee
 
 
+def walking(state: FsmState, debounce_us: int = 5000) -> ClutchFsm:
+    """A machine armed and synchronised by the heel strike that leads to ``state``, then walked into it."""
+    fsm = ClutchFsm(debounce_us=debounce_us)
+    fsm.arm()
+    swing = state.swing_pair
+    r = fsm.on_switch(Switch.foot(swing.other()), True, 1)  # the other pair landed: it stands, ``swing`` swings
+    assert r.outcome is Outcome.SYNCED and r.state is FsmState.swing_start(swing)
+    if not state.value % 2 == 0:
+        fsm.on_switch(Switch.knee(swing), True, 2)
+    assert fsm.state is state
+    return fsm
+
+
 def test_one_stride_follows_the_thesis_cycle() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=5000, armed=True)
+    fsm = walking(FsmState.WAIT_INNER_KNEE)
     # Inner swings with its clutch released, outer stands locked.
     assert fsm.command == ClutchCommand(inner=False, outer=True)
     # Written out by hand from the thesis: lock the pair that knee-struck, unlock the other pair at
@@ -39,20 +52,49 @@ def test_one_stride_follows_the_thesis_cycle() -> None:
             r = fsm.on_switch(switch, False, t + 50_000)  # the contact opens later: no effect
             assert r.outcome is Outcome.OPENED and r.command is None
     assert fsm.counters.accepted == 12 and fsm.counters.heelstrikes == 6
-    assert fsm.counters.faults == 0 and fsm.counters.events == 24
+    assert fsm.counters.faults == 0 and fsm.counters.events == 25  # and the syncing heel strike
 
 
-@pytest.mark.parametrize("start", [FsmState.WAIT_INNER_KNEE, FsmState.WAIT_INNER_HEEL,
+def test_arming_waits_for_a_heel_strike() -> None:
+    fsm = ClutchFsm()
+    assert fsm.state is FsmState.DISARMED and fsm.command == SAFE_CLUTCHES and not fsm.armed
+    r = fsm.arm()
+    assert r.state is FsmState.SYNCING and fsm.armed and fsm.command == SAFE_CLUTCHES
+    # Knees, openings: nothing says which pair stands; both stay engaged.
+    for i, (switch, closed) in enumerate([(IK, True), (OK, True), (IF, False), (IK, False)]):
+        r = fsm.on_switch(switch, closed, 10_000 * (i + 1))
+        assert r.state is FsmState.SYNCING and r.command is None
+    # The inner foot lands: inner stands, outer is released and swings.
+    r = fsm.on_switch(IF, True, 100_000)
+    assert r.outcome is Outcome.SYNCED and r.state is FsmState.WAIT_OUTER_KNEE
+    assert r.command == ClutchCommand(inner=True, outer=False)
+    assert fsm.counters.syncs == 1 and fsm.counters.heelstrikes == 0 and fsm.counters.faults == 0
+    with pytest.raises(FsmError, match="WAIT_OUTER_KNEE"):
+        fsm.arm()
+
+
+@pytest.mark.parametrize("state", [FsmState.WAIT_INNER_KNEE, FsmState.WAIT_INNER_HEEL,
                                    FsmState.WAIT_OUTER_KNEE, FsmState.WAIT_OUTER_HEEL])
-def test_start_state_is_a_parameter(start: FsmState) -> None:
-    fsm = ClutchFsm(start, armed=True)
-    assert fsm.state is start
-    r = fsm.on_switch(start.awaited_switch, True, 1000)
-    assert r.outcome is Outcome.ACCEPTED and r.state is FsmState((start.value + 1) % 4)
+@pytest.mark.parametrize("kind", sorted(DOUBTS))
+def test_a_doubt_engages_both_until_a_heel_strike(state: FsmState, kind: FaultKind) -> None:
+    fsm = walking(state)
+    r = fsm.doubt(kind)
+    assert r.outcome is Outcome.FAULT and r.fault is kind and r.state is FsmState.SYNCING
+    assert fsm.command == SAFE_CLUTCHES and fsm.counters.faults_by_kind[kind] == 1
+    assert fsm.doubt(kind).state is FsmState.SYNCING  # counted again, still syncing
+    assert fsm.on_switch(OF, True, 1_000_000).state is FsmState.WAIT_INNER_KNEE
+
+
+def test_only_doubts_are_doubts() -> None:
+    assert {k for k in FaultKind if k.doubt} == DOUBTS
+    with pytest.raises(FsmError, match="BENT_KNEE_LANDING"):
+        ClutchFsm().doubt(FaultKind.BENT_KNEE_LANDING)
+    fsm = ClutchFsm()
+    assert fsm.doubt(FaultKind.EVENTS_LOST).state is FsmState.DISARMED  # counted, nothing to do
 
 
 def test_bounce_is_filtered_by_board_time() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=5000, armed=True)
+    fsm = walking(FsmState.WAIT_INNER_KNEE)
     assert fsm.on_switch(IK, True, 1_000_000).outcome is Outcome.ACCEPTED
     assert fsm.on_switch(IK, False, 1_000_300).outcome is Outcome.OPENED
     assert fsm.on_switch(IK, True, 1_000_600).outcome is Outcome.BOUNCE
@@ -65,7 +107,7 @@ def test_bounce_is_filtered_by_board_time() -> None:
 
 
 def test_bent_knee_landing_is_a_fall_with_both_clutches_engaged() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_OUTER_KNEE, armed=True)
+    fsm = walking(FsmState.WAIT_OUTER_KNEE)
     assert fsm.command == ClutchCommand(True, False)
     r = fsm.on_switch(OF, True, 10)
     assert r.outcome is Outcome.FAULT and r.fault is FaultKind.BENT_KNEE_LANDING and r.fell
@@ -78,11 +120,11 @@ def test_bent_knee_landing_is_a_fall_with_both_clutches_engaged() -> None:
     assert fsm.disarm().state is FsmState.FALLEN
     fsm.reset()
     assert fsm.state is FsmState.DISARMED and fsm.counters.faults == 0
-    assert fsm.arm(FsmState.WAIT_INNER_KNEE).command == ClutchCommand(False, True)
+    assert fsm.arm().state is FsmState.SYNCING
 
 
 def test_other_faults_keep_the_state() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_HEEL, armed=True)
+    fsm = walking(FsmState.WAIT_INNER_HEEL)
     for i, (switch, kind) in enumerate([(OK, FaultKind.UNEXPECTED_KNEE), (IK, FaultKind.UNEXPECTED_KNEE),
                                         (OF, FaultKind.UNEXPECTED_FOOT)]):
         r = fsm.on_switch(switch, True, 1_000_000 * (i + 1))
@@ -91,19 +133,19 @@ def test_other_faults_keep_the_state() -> None:
     assert fsm.counters.faults_by_kind[FaultKind.UNEXPECTED_FOOT] == 1
 
 
-def test_clock_going_backwards_is_counted_and_the_event_kept() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=5000, armed=True)
+def test_clock_going_backwards_is_a_doubt() -> None:
+    fsm = walking(FsmState.WAIT_INNER_KNEE)
     fsm.on_switch(IK, True, 50_000)
     fsm.on_switch(IK, False, 60_000)
-    # The board restarted: its clock begins again near 0. The debounce memory is cleared, so the
-    # inner heel strike at t = 1000 us counts.
+    # An event older than the last one: the adapters never let one through, so it is a doubt;
+    # the event itself is not acted on, and the timing memory is forgotten.
     r = fsm.on_switch(IF, True, 1_000)
-    assert r.outcome is Outcome.ACCEPTED and fsm.state is FsmState.WAIT_OUTER_KNEE
-    assert fsm.counters.faults_by_kind[FaultKind.CLOCK_BACKWARDS] == 1
+    assert r.fault is FaultKind.CLOCK_BACKWARDS and r.state is FsmState.SYNCING and fsm.command == SAFE_CLUTCHES
+    assert fsm.on_switch(IF, True, 2_000).outcome is Outcome.SYNCED  # no debounce memory left
 
 
 def test_free_foot_landing_is_never_debounced() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_HEEL, debounce_us=5000, armed=True)
+    fsm = walking(FsmState.WAIT_INNER_HEEL)
     assert fsm.on_switch(IF, True, 100_000).outcome is Outcome.ACCEPTED
     assert fsm.on_switch(OK, True, 101_000).outcome is Outcome.ACCEPTED
     assert fsm.on_switch(OF, True, 102_000).outcome is Outcome.ACCEPTED
@@ -115,24 +157,26 @@ def test_free_foot_landing_is_never_debounced() -> None:
 
 
 def test_disarmed_ignores_and_holds_safe_state() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE)
-    assert fsm.state is FsmState.DISARMED and fsm.command == SAFE_CLUTCHES
-    assert fsm.on_switch(IK, True, 0).outcome is Outcome.IGNORED
-    r = fsm.arm()
-    assert r.command == ClutchCommand(False, True)
+    fsm = ClutchFsm()
+    assert fsm.on_switch(IF, True, 0).outcome is Outcome.IGNORED and fsm.command == SAFE_CLUTCHES
+    fsm = walking(FsmState.WAIT_OUTER_KNEE)
     r = fsm.disarm()
-    assert r.state is FsmState.DISARMED and r.command == SAFE_CLUTCHES
+    assert r.state is FsmState.DISARMED and r.command == SAFE_CLUTCHES and not fsm.armed
 
 
-def test_link_lost_latches_safe_state() -> None:
-    fsm = ClutchFsm(FsmState.WAIT_OUTER_KNEE, armed=True)
+def test_link_lost_holds_safe_state_until_the_link_and_a_heel_strike() -> None:
+    fsm = walking(FsmState.WAIT_OUTER_KNEE)
     r = fsm.link_lost()
-    assert r.state is FsmState.LINK_LOST and r.command == SAFE_CLUTCHES
+    assert r.state is FsmState.LINK_LOST and r.command == SAFE_CLUTCHES and fsm.armed
     assert r.fault is FaultKind.LINK_LOST and fsm.counters.faults == 1
+    assert fsm.on_switch(OF, True, 10_000_000).outcome is Outcome.IGNORED  # no link: nothing is believed
+    assert fsm.link_up().state is FsmState.SYNCING
+    assert fsm.on_switch(IF, True, 20_000_000).state is FsmState.WAIT_OUTER_KNEE
+    # Disarmed, a lost link is counted and nothing else.
+    fsm = ClutchFsm()
+    assert fsm.link_lost().state is FsmState.DISARMED and fsm.link_up().state is FsmState.DISARMED
 
 
 def test_bad_arguments_are_refused() -> None:
-    with pytest.raises(FsmError, match="start_state"):
-        ClutchFsm(FsmState.FALLEN)
     with pytest.raises(FsmError, match="debounce_us"):
         ClutchFsm(debounce_us=-1)

@@ -3,8 +3,9 @@
 The reference is an independent model of the walker's contacts, not the machine's own logic: the
 pair that carries the robot is the pair whose foot landed last (a physical foot closing; bounces
 and replayed frames are not landings). Hypothesis drives random mixes of the normal gait,
-out-of-order closings, openings, bounce bursts, board clock restarts and operator requests, with
-any timing (several switches at the same microsecond included).
+out-of-order closings, openings, bounce bursts, board clock restarts, the link faults (doubts, a
+lost link and its return) and operator requests, with any timing (several switches at the same
+microsecond included).
 """
 from __future__ import annotations
 
@@ -12,40 +13,47 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kw_sim_node.joints import LegPair
-from kw_controller_node.fsm import ClutchFsm, FsmState, Outcome
+from kw_controller_node.fsm import DOUBTS, ClutchFsm, FsmState, Outcome
 from kw_controller_node.signals import Switch
 
 DEBOUNCE_US = 5000
 
-step_kind = st.sampled_from(["gait", "gait", "gait", "gait", "close", "open", "arm", "disarm", "reset", "restart"])
+step_kind = st.sampled_from(["gait", "gait", "gait", "gait", "close", "open", "arm", "disarm", "reset", "restart",
+                             "doubt", "link_lost", "link_up"])
 steps = st.lists(
     st.tuples(step_kind, st.sampled_from(list(Switch)), st.integers(0, 400_000),
-              st.lists(st.integers(0, DEBOUNCE_US - 1), max_size=4)),
+              st.lists(st.integers(0, DEBOUNCE_US - 1), max_size=4), st.sampled_from(sorted(DOUBTS))),
     max_size=80)
 
 
 @settings(max_examples=300, deadline=None)
-@given(steps=steps, carrier0=st.sampled_from(list(LegPair)), start_swing=st.booleans())
-def test_carrier_clutch_is_never_released(steps: list, carrier0: LegPair, start_swing: bool) -> None:
+@given(steps=steps, carrier0=st.sampled_from(list(LegPair)), knee_straight0=st.booleans(), armed=st.booleans())
+def test_carrier_clutch_is_never_released(steps: list, carrier0: LegPair, knee_straight0: bool,
+                                          armed: bool) -> None:
     carrier = carrier0
     swing = carrier.other()
-    start = FsmState.swing_start(swing) if start_swing else FsmState(FsmState.swing_start(swing) + 1)
-    fsm = ClutchFsm(start, debounce_us=DEBOUNCE_US, armed=True)
+    fsm = ClutchFsm(debounce_us=DEBOUNCE_US)
+    if armed:
+        fsm.arm()  # arming blind, whatever the walker does: nothing may be released before a landing
     # Gait model in the test: the swing pair's knee straightens, then its foot lands.
-    knee_straight = start.value % 2 == 1
+    knee_straight = knee_straight0
     t = 1_000_000
 
     def check() -> None:
         assert fsm.command.engaged(carrier), (fsm.state, carrier)
 
     check()
-    for kind, switch, gap, bounce_offsets in steps:
+    for kind, switch, gap, bounce_offsets, doubt in steps:
         t += gap
         if kind == "arm":
             if fsm.state is FsmState.DISARMED:
-                # The operator arms consistently with the robot: the released pair is the one off the ground.
-                fsm.arm(FsmState.swing_start(carrier.other()))
-                swing, knee_straight = carrier.other(), False
+                fsm.arm()
+        elif kind == "doubt":
+            fsm.doubt(doubt)
+        elif kind == "link_lost":
+            fsm.link_lost()
+        elif kind == "link_up":
+            fsm.link_up()
         elif kind == "disarm":
             fsm.disarm()
         elif kind == "reset":
@@ -79,9 +87,12 @@ def test_carrier_clutch_is_never_released(steps: list, carrier0: LegPair, start_
        bounces=st.lists(st.lists(st.integers(1, DEBOUNCE_US - 1), max_size=3), min_size=40, max_size=40))
 def test_bounces_change_nothing_in_a_clean_gait(n_events: int, gaps: list, bounces: list) -> None:
     """The clean gait with bounce bursts gives the same commands as without, and no fault."""
-    clean, bouncy = ClutchFsm(armed=True, debounce_us=DEBOUNCE_US), ClutchFsm(armed=True, debounce_us=DEBOUNCE_US)
+    clean, bouncy = ClutchFsm(debounce_us=DEBOUNCE_US), ClutchFsm(debounce_us=DEBOUNCE_US)
+    for fsm in (clean, bouncy):  # armed, and synchronised by an outer landing: the inner pair swings
+        fsm.arm()
+        assert fsm.on_switch(Switch.OUTER_FOOT, True, 0).state is FsmState.WAIT_INNER_KNEE
     cycle = [Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT]
-    t = 0
+    t = DEBOUNCE_US
     for i in range(n_events):
         t += gaps[i] + DEBOUNCE_US
         sw = cycle[i % 4]

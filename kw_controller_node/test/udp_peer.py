@@ -14,21 +14,22 @@ import time
 from kw_controller_node.boards.base import SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink
-from kw_controller_node.fsm import ClutchFsm, FsmState
+from kw_controller_node.fsm import ClutchFsm
 from kw_controller_node.signals import Switch
 
 GROUP, PORT = "239.74.163.2", 43113
-CYCLE = [Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT] * 2
+# The outer foot lands (the armed host learns who stands), then two strides.
+CYCLE = [Switch.OUTER_FOOT] + [Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT] * 2
 
 
 def board() -> None:
-    """The emulated board: after the host is heard and has set the clutches, play two strides."""
+    """The emulated board: once the host is heard, a landing and two strides, each edge after the last clutch change."""
     clutches: list = []
     emu = BoardEmulator(CanLink("udp_multicast", GROUP, bus_kwargs={"port": PORT}),
                         on_clutch=lambda c, t: clutches.append([c.inner, c.outer]))
     emu.start()
     deadline = time.monotonic() + 20
-    while (emu.safe_state or not clutches) and time.monotonic() < deadline:
+    while emu.safe_state and time.monotonic() < deadline:
         time.sleep(0.01)
     for sw in CYCLE:
         n = len(clutches)
@@ -43,7 +44,8 @@ def host() -> None:
     """The adapter and the state machine in this process; the board in a child process."""
     child = subprocess.Popen([sys.executable, __file__, "board"], stdout=subprocess.PIPE, text=True)
     events: "queue.Queue" = queue.Queue()
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=0, armed=True)
+    fsm = ClutchFsm(debounce_us=0)
+    fsm.arm()
     adapter = CanBoard("udp_multicast", GROUP, events.put, bus_kwargs={"port": PORT})
     adapter.open()
     up = adapter.wait_link(20)
