@@ -13,8 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from harness import (  # noqa: E402
     ProcessGroup,
-    fastdds_shm_files,
-    leaked_shm_files,
+    ShmWatch,
     next_domain_id,
     ros_environment,
     wait_until,
@@ -36,14 +35,21 @@ def ros_env(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
 
 @pytest.fixture
 def shm_guard(ros_env: dict[str, str]) -> Iterator[None]:
-    """Fail the test if its processes leave Fast DDS files behind in /dev/shm."""
-    before = fastdds_shm_files()
-    yield
-    # Files of processes that just exited disappear at once; allow a moment all the same.
+    """Fail the test if its processes leave Fast DDS files behind in /dev/shm.
+
+    Only the test's own processes count (:class:`harness.ShmWatch`): /dev/shm is shared with every
+    other DDS process of the machine, and port files are shared between participants.
+    """
+    watch = ShmWatch().start()
     try:
-        wait_until(lambda: not leaked_shm_files(before), 2.0, "Fast DDS files in /dev/shm to go")
-    except AssertionError:
-        pytest.fail(f"files left behind in /dev/shm: {leaked_shm_files(before)}")
+        yield
+        # Files of processes that just exited disappear at once; allow a moment all the same.
+        try:
+            wait_until(lambda: not watch.leaked(), 2.0, "Fast DDS files in /dev/shm to go")
+        except AssertionError:
+            pytest.fail(f"files left behind in /dev/shm by the test's processes: {watch.leaked()}")
+    finally:
+        watch.stop()
 
 
 @pytest.fixture

@@ -9,10 +9,13 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
+
+import psutil
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -73,13 +76,122 @@ def _mapped_shm_bases() -> set[str]:
     return bases
 
 
-def leaked_shm_files(before: Iterable[str]) -> list[str]:
-    """Fast DDS files made since ``before`` that no live process maps any more (left behind)."""
-    new = fastdds_shm_files() - set(before)
-    if not new:
-        return []
-    mapped = _mapped_shm_bases()
-    return sorted(name for name in new if _SHM_BASE.match(name).group(1) not in mapped)
+_PORT = re.compile(r"^fastdds_port\d+$")
+_LOCK_SUFFIX = "_el"
+
+
+def _shm_lock_holders() -> dict[str, set[int]]:
+    """The files in /dev/shm that some process holds a lock on (from /proc/locks): name -> pids."""
+    try:
+        shm_dev = os.stat(SHM).st_dev
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return {}
+    by_inode = {}
+    for path in SHM.iterdir():
+        try:
+            by_inode[path.stat().st_ino] = path.name
+        except FileNotFoundError:
+            pass  # removed since the listing: held by nobody now
+    device = f"{os.major(shm_dev):02x}:{os.minor(shm_dev):02x}"
+    holders: dict[str, set[int]] = {}
+    for line in lines:
+        # "1: FLOCK  ADVISORY  WRITE 4862 00:1c:163 0 EOF"; a waiter's line has "->" after the number.
+        fields = line.split()
+        if len(fields) < 6 or fields[1] == "->":
+            continue
+        dev, _, inode = fields[5].rpartition(":")
+        if dev == device and inode.isdigit() and int(inode) in by_inode:
+            holders.setdefault(by_inode[int(inode)], set()).add(int(fields[4]))
+    return holders
+
+
+class ShmWatch:
+    """The Fast DDS files in /dev/shm that the processes of one test leave behind.
+
+    /dev/shm is shared by every DDS process of the machine, and Fast DDS's names do not say whose
+    a file is: a participant's segment is ``fastdds_<random id>`` (no pid, no GUID), and a port
+    file ``fastdds_port<N>`` (with ``_el`` and ``sem.…_mutex``) is shared by every participant on
+    the host using port N, whatever its domain. What does say it: the creator of a segment holds an
+    exclusive flock on ``fastdds_<id>_el`` as long as it lives (a port's listeners hold one on
+    the port's ``_el``). So the watch polls /proc/locks while the test runs and keeps the lock
+    files held by the watched process tree (``root`` and its descendants, by default the test
+    process; a watch may start after the process it watches). Left behind, at the end: each such segment that still exists and whose lock nobody
+    holds any more (its creator died without destroying its participant), with the port files
+    that the same dead process listened on and nobody holds now. A file made and locked only by a
+    process outside the tree is never counted; nor is a port file whose participant ended cleanly.
+    """
+
+    def __init__(self, root: int | None = None, poll: float = 0.02) -> None:
+        """Watch ``root`` (default: this process) and its descendants, polling every ``poll`` s."""
+        self.root = os.getpid() if root is None else root
+        self.poll = poll
+        self._owner: dict[str, int] = {}  # lock file -> the watched process that held it
+        self._in_tree: dict[int, bool] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="shm-watch", daemon=True)
+
+    def start(self) -> "ShmWatch":
+        """Start polling in a background thread."""
+        self.sample()
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop polling (a last sample is taken)."""
+        self._stop.set()
+        self._thread.join()
+        self.sample()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.poll):
+            self.sample()
+
+    def _watched(self, pid: int) -> bool:
+        """Whether ``pid`` is the root or one of its descendants (remembered once seen, because a
+        process whose parent died is re-parented and would not be found again)."""
+        if pid not in self._in_tree:
+            try:
+                self._in_tree[pid] = pid == self.root or any(p.pid == self.root for p in psutil.Process(pid).parents())
+            except psutil.Error:
+                return False  # gone already; its next lock, if any, is asked about again
+        return self._in_tree[pid]
+
+    def sample(self) -> None:
+        """Note the Fast DDS lock files that watched processes hold now."""
+        for name, pids in _shm_lock_holders().items():
+            if name.endswith(_LOCK_SUFFIX) and name.startswith("fastdds_"):
+                for pid in pids:
+                    if self._watched(pid):
+                        self._owner.setdefault(name, pid)
+
+    def leaked(self) -> list[str]:
+        """The files left behind so far by watched processes (see the class docstring)."""
+        self.sample()
+        files = fastdds_shm_files()
+        held = _shm_lock_holders()
+        orphaned = {lock: pid for lock, pid in self._owner.items() if not held.get(lock)}
+        left: set[str] = set()
+        dead: set[int] = set()
+        for lock, pid in orphaned.items():
+            base = lock[: -len(_LOCK_SUFFIX)]
+            if not _PORT.match(base) and base in files:
+                left.update(name for name in (base, lock) if name in files)
+                dead.add(pid)
+        for lock, pid in orphaned.items():
+            base = lock[: -len(_LOCK_SUFFIX)]
+            if _PORT.match(base) and pid in dead:
+                left.update(name for name in (base, lock, f"sem.{base}_mutex") if name in files)
+        return sorted(left)
+
+
+def remove_shm_files(names: Iterable[str]) -> None:
+    """Remove these files from /dev/shm (the leftovers of a process the test killed on purpose)."""
+    for name in names:
+        try:
+            (SHM / name).unlink()
+        except FileNotFoundError:
+            pass
 
 
 # --- node processes -----------------------------------------------------------------------------
@@ -160,3 +272,21 @@ class ProcessGroup:
                     proc.stop(timeout=10.0)
                 except AssertionError:
                     pass
+
+
+# --- serial lines -------------------------------------------------------------------------------
+
+
+def socat_pty_pair(processes: ProcessGroup, directory: Path, name: str = "socat") -> tuple[Path, Path]:
+    """A pty pair made by socat as process ``name`` of ``processes`` (as ``kw_bringup hil-can``
+    makes one for python-can's ``serial`` interface): the paths of its two ends, symbolic links
+    in ``directory``. Fails the test if socat is missing or makes no pair in time."""
+    import shutil
+
+    socat = shutil.which("socat")
+    assert socat is not None, "socat is needed for a pty pair (Debian: apt-get install socat)"
+    ends = directory / f"{name}_a.pty", directory / f"{name}_b.pty"
+    proc = processes.start(name, socat, *(f"pty,raw,echo=0,link={end}" for end in ends))
+    wait_until(lambda: all(end.exists() for end in ends) or not proc.running(), 10.0, f"{name}'s pty pair")
+    assert proc.running(), proc.log()
+    return ends

@@ -6,13 +6,15 @@ import json
 import re
 import shutil
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import psutil
 import pytest
 
-from harness import wait_until
+from harness import ShmWatch, next_domain_id, remove_shm_files, ros_environment, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -101,3 +103,57 @@ def test_a_node_that_does_not_come_up_is_named(processes, tmp_path):
     assert "kw_sim_node did not come up: no /walker/state within 0.01 s" in result.stderr
     assert str(run_dir / "logs" / "kw_sim_node.log") in result.stderr
     assert _summary(run_dir)["steps"] == 0
+
+
+# A participant that crashes: SIGKILL, so its node is never destroyed. It prints its pid once its
+# participant exists and lives a few seconds more, so that a watch started then sees its locks.
+_CRASHING_NODE = """
+import os, signal, time, rclpy
+rclpy.init()
+node = rclpy.create_node("crashing_node")
+print(os.getpid(), flush=True)
+time.sleep(3.0)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+# Starts its arguments as a process of a session of its own and exits at once: that process is
+# no descendant of the test, like any other DDS process on the machine.
+_DETACH = "import subprocess, sys; subprocess.Popen(sys.argv[1:], start_new_session=True)"
+_SEGMENT = re.compile(r"^fastdds_[0-9a-f]{16}$")
+
+
+def test_the_shm_guard_blames_the_leaks_of_the_test_s_own_processes_only(ros_env, tmp_path):
+    """The guard's check (ShmWatch.leaked) reports the segment of a node process of the test that
+    crashed, and nothing of a DDS process outside the test that crashed meanwhile (in CI such
+    files, the shared port files above all, made the bringup test fail by chance)."""
+    watch = ShmWatch().start()
+    foreign_out = tmp_path / "foreign.out"
+    ours: list[str] = []
+    theirs: list[str] = []
+    try:
+        with open(foreign_out, "w") as out:
+            subprocess.run([sys.executable, "-c", _DETACH, sys.executable, "-c", _CRASHING_NODE],
+                           env=ros_environment(next_domain_id()), stdout=out, timeout=60, check=True)
+        wait_until(lambda: foreign_out.read_text().strip() != "", 60.0, "the foreign node's participant")
+        foreign_pid = int(foreign_out.read_text())
+        foreign = ShmWatch(root=foreign_pid).start()
+        own = subprocess.Popen([sys.executable, "-c", _CRASHING_NODE], env=ros_env, stdout=subprocess.PIPE, text=True)
+        own_pid = int(own.stdout.readline())
+        assert own.wait(60) == -signal.SIGKILL and own_pid == own.pid
+
+        def foreign_gone() -> bool:
+            try:
+                return psutil.Process(foreign_pid).status() == psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                return True
+
+        wait_until(foreign_gone, 60.0, "the foreign node to crash")
+        foreign.stop()
+        watch.stop()
+        ours, theirs = watch.leaked(), foreign.leaked()
+        # Both crashes left their segment behind: the guard catches the test's, and only that.
+        assert [n for n in theirs if _SEGMENT.match(n)], theirs
+        assert [n for n in ours if _SEGMENT.match(n)], ours
+        assert not set(ours) & set(theirs), (ours, theirs)
+    finally:
+        watch.stop()
+        remove_shm_files(ours + theirs)
