@@ -42,7 +42,8 @@ def run_wire(kind: str, n: int) -> tuple[list[float], list[float]]:
     """Round-trip and adapter latencies (s) for ``n`` switch events over ``kind``."""
     tmp = tempfile.mkdtemp()
     applied = threading.Event()
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=0, armed=True)
+    fsm = ClutchFsm(debounce_us=0)
+    fsm.arm()
 
     if kind == "serial":
         link = SerialPtyLink(os.path.join(tmp, "ttyKW0"))
@@ -68,7 +69,10 @@ def run_wire(kind: str, n: int) -> tuple[list[float], list[float]]:
     adapter.open()
     if not adapter.wait_link(10):
         raise SystemExit(f"{kind}: the link did not come up: {adapter.stats.last_error}")
-    adapter.send_clutch_command(fsm.command)
+    applied.clear()
+    emu.switch(Switch.OUTER_FOOT, True)  # a landing: the armed machine knows who stands
+    if not applied.wait(5):
+        raise SystemExit(f"{kind}: no clutch change after the synchronising landing")
     time.sleep(0.1)
     rtt = []
     for i in range(n):
@@ -86,11 +90,13 @@ def run_wire(kind: str, n: int) -> tuple[list[float], list[float]]:
 
 def fsm_baseline(n: int) -> list[float]:
     """Seconds per state-machine reaction, in this process."""
-    fsm = ClutchFsm(FsmState.WAIT_INNER_KNEE, debounce_us=0, armed=True)
+    fsm = ClutchFsm(debounce_us=0)
+    fsm.arm()
+    fsm.on_switch(Switch.OUTER_FOOT, True, 0)
     out = []
     for i in range(n):
         t0 = time.perf_counter()
-        fsm.on_switch(CYCLE[i % 4], True, i)
+        fsm.on_switch(CYCLE[i % 4], True, i + 1)
         out.append(time.perf_counter() - t0)
     return out
 

@@ -43,7 +43,7 @@ sys.path.insert(0, str(REPO / "tests"))
 from conftest import RosClient  # noqa: E402
 from harness import ProcessGroup, next_domain_id, ros_environment  # noqa: E402
 from test_controller_node import (  # noqa: E402
-    START_CLUTCHES, STRIDE, Watch, enable_loopback_multicast, private_netns_reason, start_controller,
+    STRIDE, Watch, enable_loopback_multicast, private_netns_reason, start_controller,
     start_emulator, status_values)
 from test_hil_walk import Gait  # noqa: E402
 
@@ -83,8 +83,8 @@ def latency_run(board: str, n: int, tmp: Path) -> tuple[np.ndarray, dict[str, st
         reach = start_board(rig, board, tmp)
         start_controller(rig.group, *reach, "-p", "debounce:=0.0")
         w = rig.watch
-        w.until(lambda: w.state is not None and w.state.link_up and w.clutches() == START_CLUTCHES,
-                f"{board}: the controller armed with the link up", timeout=30)
+        w.until(lambda: w.state is not None and w.state.link_up, f"{board}: the controller's link up", timeout=30)
+        w.arm_and_sync()
         rtts = []
         for i in range(n):
             k = len(w.clutch_states)
@@ -92,7 +92,7 @@ def latency_run(board: str, n: int, tmp: Path) -> tuple[np.ndarray, dict[str, st
             w.switch(STRIDE[i % 4])
             w.until(lambda: len(w.clutch_states) > k, f"{board}: clutch state {i}")
             rtts.append(time.monotonic() - t0)
-        count = str(min(n, 1000))
+        count = str(min(n + 1, 1000))  # and the synchronising landing
         w.until(lambda: w.status("latency") is not None and status_values(w.status("latency"))["count"] == count,
                 "the controller's latency figures", timeout=10)
         return np.array(rtts), status_values(w.status("latency"))
@@ -106,8 +106,11 @@ def walk_trial(delay: float, steps: int, tmp: Path) -> int:
     try:
         gait = Gait(rig.client)
         reach = start_board(rig, "serial", tmp, "-p", f"clutch_delay:={delay!r}")
-        start_controller(rig.group, *reach, "-p", "start_state:=0")
-        rig.watch.wait_clutches(START_CLUTCHES, "the controller's first command applied")
+        # The walker's own tolerance is measured: the controller must not call the delay a mismatch.
+        start_controller(rig.group, *reach, "-p", "clutch_timeout:=5.0")
+        w = rig.watch
+        w.until(lambda: w.state is not None and w.state.link_up, "the controller's link up", timeout=30)
+        assert w.call("arm").success  # before the simulator: its set-down landing syncs the controller
         rig.group.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
                         "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "publish_clock:=false", "-p", "real_time_factor:=1.0")
         rig.client.spin_until(lambda: gait.heel_strikes >= steps or bool(gait.falls), 2 * steps + 30,

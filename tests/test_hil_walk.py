@@ -15,7 +15,7 @@ import importlib.util
 import pytest
 
 from test_controller_node import (
-    START_CLUTCHES, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
+    SAFE, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
 
 WALK_STEPS = 30
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
@@ -61,10 +61,12 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
     gait = Gait(ros_client)
     watch = Watch(ros_client)
     emulator, reach = start_emulator(processes, "emulator", wire, tmp_path)
-    controller = start_controller(processes, *reach, "-p", "start_state:=0")
-    # The simulator walks from its first clutch state: it must be the controller's, not the board's
-    # safe state from before the link was up (with both knees locked the first swing scuffs).
-    watch.wait_clutches(START_CLUTCHES, "the controller's first command applied by the board")
+    controller = start_controller(processes, *reach)
+    # Armed before the simulator starts: the robot set down on its stance foot is the landing the
+    # controller syncs on, so the first swing is free (with both knees locked it would scuff).
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
+    assert watch.call("arm").success
+    watch.wait_clutches(SAFE, "armed: both clutches engaged until a landing")
     sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "scuff:=fall",
                           "-p", "initial_stance:=outer", "-p", "publish_rate:=50.0", "-p", "publish_clock:=false",
                           "-p", f"real_time_factor:={REAL_TIME_FACTOR}")

@@ -413,6 +413,7 @@ class SimNode(Node):
         self._end_step_request(False, f"interrupted by a reset at step {self.walker.step}")
         self._fall_wall_time = None
         self._restart_sampling()
+        self._set_down()
 
     def _describe_state(self) -> str:
         q, dq = self.walker.q, self.walker.dq
@@ -516,6 +517,16 @@ class SimNode(Node):
                 self.get_logger().info(f"clutches {list(msg.engaged)}: walking")
                 self.clock.paused = False
                 self.clock.rebase(self.walker.time)
+                self._set_down()
+
+    def _set_down(self) -> None:
+        """The robot is set down on its stance foot: that foot's switch closes (in clutch mode).
+
+        This is the landing an armed controller learns from which pair stands, before the first
+        step's heel strike: without it the first swing would be made with both knees locked.
+        """
+        if self.config.knee_mode == "clutch":
+            self._publish_switch(_FOOT_SWITCH[self.walker.stance], True, self.walker.time)
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -360,6 +360,15 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def arm_controller(monitor: Monitor, args: argparse.Namespace) -> None:
+    """Arm the controller where the profile (or ``--arm``) says so; else say how to."""
+    if args.arm or (args.profile in ARMED_PROFILES and not args.no_arm):
+        print(f"[bringup] /controller/arm: {monitor.arm_controller(args.timeout)}", flush=True)
+    else:
+        print("[bringup] the controller is disarmed (both clutches engaged); arm it with /controller/arm "
+              "(std_srvs/Trigger), or start with --arm", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Bring the profile up, watch it, stop it, and write the summary; the exit code."""
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -404,6 +413,9 @@ def run(args: argparse.Namespace) -> int:
                     if stop_requested:
                         raise KeyboardInterrupt
                     monitor.spin(0.05)
+            if spec.name == "kw_controller_node":
+                # Armed before the simulator starts, so that its first landing (the robot set down) is seen.
+                arm_controller(monitor, args)
             if spec.late_parameters:
                 if recording is not None:
                     deadline = time.monotonic() + args.timeout
@@ -412,11 +424,6 @@ def run(args: argparse.Namespace) -> int:
                             raise BringupError(f"the recorder did not subscribe to {spec.ready_topic} within {args.timeout:g} s")
                         monitor.spin(0.05)
                 monitor.set_parameters(spec.name, spec.late_parameters, args.timeout)
-        if args.arm or (args.profile in ARMED_PROFILES and not args.no_arm):
-            print(f"[bringup] /controller/arm: {monitor.arm_controller(args.timeout)}", flush=True)
-        elif any(spec.name == "kw_controller_node" for spec in nodes):
-            print("[bringup] the controller is disarmed (both clutches engaged); arm it with /controller/arm "
-                  "(std_srvs/Trigger), or start with --arm", flush=True)
         start = time.monotonic()
         last_status = 0.0
         interactive = sys.stdout.isatty()
