@@ -3,6 +3,10 @@
 # udp_multicast on the compose network, as a CAN bus links them on the robot).
 #
 #   docker compose -f docker/compose.yaml up --build
+#
+# The controller starts disarmed (both clutches engaged, docs/board-protocol.md): arm it with
+# /controller/arm (std_srvs/Trigger); it walks from the next landing. Until then the walker takes
+# its steps with both knees locked.
 name: kneed-walker
 
 x-stack: &stack
