@@ -157,3 +157,26 @@ def test_the_shm_guard_blames_the_leaks_of_the_test_s_own_processes_only(ros_env
     finally:
         watch.stop()
         remove_shm_files(ours + theirs)
+
+
+def test_a_robot_profile_with_an_unusable_wire_fails_with_the_reason(processes, tmp_path):
+    run_dir = tmp_path / "run"
+    result = processes.run("kw_bringup", "robot-serial", str(tmp_path / "no-such-port"), "--duration", "5",
+                           "--run-dir", str(run_dir), "--no-record", timeout=120)
+    assert result.returncode == 1, result.stdout + result.stderr
+    # The controller's own words reach the console: the parameter, the port, the reason.
+    assert "kw_controller_node exited while starting (exit code 2)" in result.stderr
+    assert f"serial_port '{tmp_path / 'no-such-port'}'" in result.stderr and "cannot be opened" in result.stderr
+
+
+def test_a_robot_profile_starts_disarmed(processes, tmp_path):
+    # The robot's board played by the emulator, started by the test; the bringup must not arm.
+    port = tmp_path / "robot.pty"
+    processes.start("board", "kw_board_emulator", "--ros-args", "-p", "link:=serial", "-p", f"port_link:={port}")
+    wait_until(port.exists, 60.0, "the emulated robot board's port")
+    run_dir = tmp_path / "run"
+    result = processes.run("kw_bringup", "robot-serial", str(port), "--duration", "3", "--run-dir", str(run_dir),
+                           "--no-record", timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "the controller is disarmed" in result.stdout and "/controller/arm:" not in result.stdout
+    assert "DISARMED disarmed | link up" in result.stdout

@@ -34,6 +34,7 @@ from typing import Optional, Sequence
 # How long a stopped node gets to exit on SIGINT before it is killed (s).
 STOP_TIMEOUT = 10.0
 STATUS_PERIOD = 0.5
+LOG_TAIL = 5  # lines of a failed node's log shown on the console
 # ControllerState.fsm_state, in words.
 CONTROLLER_STATES = {0: "waits inner knee", 1: "waits inner heel", 2: "waits outer knee", 3: "waits outer heel",
                      4: "FALLEN", 5: "LINK LOST", 6: "SYNCING", 7: "DISARMED"}
@@ -107,10 +108,12 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
         if not export.is_file():
             raise BringupError(f"mocap-replay: no file {export}")
         return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", late_parameters={"file": str(export)})], helpers
+    # On the robot a wire that cannot be opened ends the bringup at once, with the controller's reason.
     if args.profile == "robot-serial":
-        return [_controller({"board": "serial", "serial_port": args.target})], helpers
+        return [_controller({"board": "serial", "serial_port": args.target, "exit_on_wire_error": "true"})], helpers
     if args.profile == "robot-can":
-        return [_controller({"board": "can", "can_interface": "socketcan", "can_channel": args.target})], helpers
+        return [_controller({"board": "can", "can_interface": "socketcan", "can_channel": args.target,
+                             "exit_on_wire_error": "true"})], helpers
     raise BringupError(f"unknown profile {args.profile!r}")
 
 
@@ -141,6 +144,13 @@ class Process:
     def alive(self) -> bool:
         """Whether the process still runs."""
         return self.popen.poll() is None
+
+    def ended(self, what: str) -> str:
+        """``what`` happened to the node, with its exit code, its log's path and its last lines."""
+        self._log.flush()
+        lines = self.log_path.read_text(errors="replace").strip().splitlines()[-LOG_TAIL:]
+        tail = "".join(f"\n    {line}" for line in lines)
+        return f"{self.spec.name} {what} (exit code {self.popen.returncode}); see {self.log_path}:{tail}"
 
     def stop(self) -> int:
         """SIGINT, then SIGKILL after ``STOP_TIMEOUT``; the exit code."""
@@ -406,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
                 deadline = time.monotonic() + args.timeout
                 while not monitor.has_publisher(spec.ready_topic):
                     if not proc.alive():
-                        raise BringupError(f"{spec.name} exited with {proc.popen.returncode} while starting; see {proc.log_path}")
+                        raise BringupError(proc.ended("exited while starting"))
                     if time.monotonic() > deadline:
                         raise BringupError(f"{spec.name} did not come up: no {spec.ready_topic} within {args.timeout:g} s; "
                                            f"see {proc.log_path}")
@@ -431,7 +441,7 @@ def run(args: argparse.Namespace) -> int:
             monitor.spin(0.05)
             for proc in processes:
                 if not proc.alive():
-                    raise BringupError(f"{proc.spec.name} died (exit code {proc.popen.returncode}); see {proc.log_path}")
+                    raise BringupError(proc.ended("died"))
             now = time.monotonic()
             if now - last_status >= (STATUS_PERIOD if interactive else 5.0):
                 line = monitor.status(now - start)
