@@ -10,6 +10,8 @@ import time
 from harness import wait_until
 from test_controller_node import TIMEOUT, Watch
 
+from std_srvs.srv import Trigger
+
 from kw_controller_node.boards.base import AckReceived, LinkChanged, SwitchReceived
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.signals import ClutchCommand, Switch
@@ -31,8 +33,8 @@ def drain(events: "queue.Queue", kind: type, n: int, timeout: float = TIMEOUT) -
 
 def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
     """Switch events in over ROS come out as board frames; commands in over the pty come out as
-    clutch states; fault parameters apply at run time, bad ones are refused; SIGINT exits 0 and
-    removes the port link."""
+    clutch states; fault parameters apply at run time, bad ones are refused; the stall and reset
+    services act; SIGINT exits 0 and removes the port link."""
     watch = Watch(ros_client)
     port = str(tmp_path / "ttyKW")
     emu = processes.start("emulator", "kw_board_emulator", "--ros-args", "-p", f"port_link:={port}")
@@ -54,7 +56,7 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
         assert [e.event.seq - got[0].event.seq for e in got] == [0, 1, 2, 3]
         times = [e.board_us for e in got]
         assert times == sorted(times) and times[-1] - times[0] < 10_000_000
-        assert adapter.stats.switch_events_lost == 0
+        assert adapter.sync_counters.events_lost == 0
 
         n = len(watch.clutch_states)
         seq = adapter.send_clutch_command(ClutchCommand(inner=False, outer=True))
@@ -65,7 +67,8 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
         assert ack.ack.acked_seq == seq and ack.ack.clutches == ClutchCommand(False, True)
 
         # Bad fault values are refused with the reason; a good clutch delay shows in the ack time.
-        for name, value in (("loss", 2.0), ("clutch_delay", -0.1), ("link", "can")):
+        for name, value in (("loss", 2.0), ("clutch_delay", -0.1), ("link", "can"), ("forge", 1.5),
+                            ("replay_depth", 0), ("truncate_bytes", 0), ("stall_duration", -1.0)):
             result = watch.set_parameter(name, value, node="kw_board_emulator")
             assert not result.successful and result.reason, (name, value)
         assert watch.set_parameter("clutch_delay", 0.3, node="kw_board_emulator").successful
@@ -81,6 +84,20 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
         assert not adapter.link_up and adapter.stats.bad_frames > bad_before
         assert watch.set_parameter("corruption", 0.0, node="kw_board_emulator").successful
         assert adapter.wait_link(TIMEOUT)
+
+        # The one-shot services: a stall loses the link for a while; a reset is a new boot (old + 1).
+        clients = {name: ros_client.node.create_client(Trigger, f"/kw_board_emulator/{name}") for name in ("stall", "reset")}
+        assert watch.set_parameter("stall_duration", 0.5, node="kw_board_emulator").successful
+        while not events.empty():
+            events.get_nowait()
+        assert ros_client.call(clients["stall"], Trigger.Request()).success
+        assert not drain(events, LinkChanged, 1)[0].up
+        assert adapter.wait_link(TIMEOUT)
+        boot = adapter.sync.boot
+        response = ros_client.call(clients["reset"], Trigger.Request())
+        assert response.success and f"boot {boot} -> {(boot + 1) & 0xFF}" in response.message, response.message
+        wait_until(lambda: adapter.sync.boot == (boot + 1) & 0xFF and adapter.sync_counters.restarts == 1, TIMEOUT,
+                   "the host to see the board's new boot")
     # The host is gone: the board engages both clutches by itself.
     watch.wait_clutches((True, True), "the board's own safe state after the host stopped")
     emu.stop_and_check()

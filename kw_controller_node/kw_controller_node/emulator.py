@@ -5,13 +5,17 @@ node calls for each simulator switch event) into board frames, applies the clutc
 receives (reported through the ``on_clutch`` callback, which the node maps onto the simulator's
 clutch topic) and acknowledges them, sends its heartbeat, and falls back to the safe state (both
 clutches engaged) when the host's heartbeat stops. It can inject faults into what it sends and
-delay what it applies (:class:`FaultInjection`, seeded, so a fault test is repeatable).
+delay what it applies (:class:`FaultInjection`, seeded, so a fault test is repeatable), stall its
+transmissions (:meth:`BoardEmulator.stall`) and restart (:meth:`BoardEmulator.reset`).
 
 Links: :class:`SerialPtyLink` creates a pty pair and exposes the slave's path (or a symbolic link
-to it), and can be unplugged and plugged back; :class:`CanLink` uses a named python-can interface.
+to it), and can be unplugged and plugged back; :class:`CanLink` uses a named python-can interface
+and reopens its bus when the bus goes away.
 """
 from __future__ import annotations
 
+import collections
+import dataclasses
 import heapq
 import itertools
 import os
@@ -22,10 +26,11 @@ import time
 import tty
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Deque, Optional
 
 import can
 
+from kw_controller_node.boards.base import LinkDown
 from kw_controller_node.boards.can_board import make_bus
 from kw_controller_node.protocol import can_frames, serial_frames
 from kw_controller_node.protocol.messages import (
@@ -35,12 +40,30 @@ from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
 @dataclass(frozen=True)
 class FaultInjection:
-    """Faults the emulated board adds (all zero: a perfect board).
+    """Faults the emulated board adds to what it sends (all zero: a perfect board), seeded by ``seed``.
 
-    ``latency_s`` + uniform ``[0, jitter_s]`` delays each board-to-host frame; ``loss`` and
-    ``corruption`` are the probabilities that a frame is dropped or corrupted (serial: one random
-    bit flipped; CAN: an error frame sent instead, as a real bus would show a frame that fails its
-    CRC); ``clutch_delay_s`` delays applying each received clutch command. ``seed`` seeds them all.
+    Each board-to-host frame, in this order:
+
+    * ``loss``: probability that it is dropped;
+    * ``corruption``: probability that its bytes are damaged (serial: one random bit flipped, so
+      the CRC fails; CAN: an error frame sent instead, as a real bus shows a frame that fails its CRC);
+    * ``latency_s`` + uniform ``[0, jitter_s]``: its delay; frames still leave in the order they
+      were made (a wire is FIFO), so jitter never reorders;
+    * ``forge``: probability that its seq, boot or time field (one, at random, among those it has)
+      is changed and the frame encoded again with a valid CRC: seq (switch event seq, heartbeat
+      next_seq, ack acked_seq) by +-1..64, boot to another value, time (``t_us``, ``uptime_ms``)
+      by +-1..10 s. The switch id and the closed bit are never forged: a frame with those changed
+      and a valid CRC is indistinguishable from a real switch event, and no protocol can catch it;
+    * ``truncate``: probability that its last ``truncate_bytes`` bytes are missing (serial: the
+      frame cut short; CAN: the data shorter, a smaller DLC);
+    * ``duplicate``: probability that it is sent twice;
+    * ``replay``: probability that, after it, a CRC-valid switch event recorded earlier is sent
+      again: the one made ``replay_depth`` switch events ago (1: the latest);
+    * ``reorder``: probability that it is held back and sent after the next frame (a swap).
+
+    ``clutch_delay_s`` delays applying each received clutch command. The random stream is drawn
+    only for the faults that are on, in the order above, so a seed replays the same decisions for
+    the same sequence of frames.
     """
 
     latency_s: float = 0.0
@@ -49,14 +72,56 @@ class FaultInjection:
     corruption: float = 0.0
     clutch_delay_s: float = 0.0
     seed: int = 0
+    duplicate: float = 0.0
+    replay: float = 0.0
+    replay_depth: int = 4
+    reorder: float = 0.0
+    truncate: float = 0.0
+    truncate_bytes: int = 1
+    forge: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("latency_s", "jitter_s", "clutch_delay_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0 s, got {getattr(self, name)!r}")
-        for name in ("loss", "corruption"):
+        for name in ("loss", "corruption", "duplicate", "replay", "reorder", "truncate", "forge"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)!r}")
+        for name in ("replay_depth", "truncate_bytes"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+@dataclass(frozen=True)
+class WireFrame:
+    """One board frame as it leaves: the message, and the damage done to its bytes on the wire."""
+
+    msg: Message
+    corrupt: bool = False  # serial: one bit flipped; CAN: an error frame instead
+    truncate: int = 0  # bytes missing at the end (serial: of the frame; CAN: of the data)
+
+
+# How far forge moves a field (see FaultInjection).
+FORGE_SEQ = 64
+FORGE_TIME_S = (1, 10)
+
+
+def forge(msg: Message, rng: random.Random) -> Message:
+    """``msg`` with one of its seq, boot or time fields changed (never the switch or its state)."""
+    fields = {SwitchEvent: ("seq", "boot", "t_us"), ClutchAck: ("acked_seq", "boot", "t_us"),
+              BoardHeartbeat: ("next_seq", "boot", "uptime_ms")}[type(msg)]
+    name = rng.choice(fields)
+    value = getattr(msg, name)
+    sign = rng.choice((-1, 1))
+    if name == "boot":
+        value = (value + rng.randint(1, U8)) & U8
+    elif name in ("t_us", "uptime_ms"):
+        unit = 1_000_000 if name == "t_us" else 1000
+        value = (value + sign * rng.randint(*FORGE_TIME_S) * unit) & U32
+    else:
+        value = (value + sign * rng.randint(1, FORGE_SEQ)) & U16
+    return dataclasses.replace(msg, **{name: value})
 
 
 class EmulatorLink(ABC):
@@ -67,8 +132,8 @@ class EmulatorLink(ABC):
         """Messages from the host within ``timeout`` s (possibly none); never raises for a missing peer."""
 
     @abstractmethod
-    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
-        """Send one message (corrupted if asked); False if it could not be sent."""
+    def send(self, frame: WireFrame, rng: random.Random) -> bool:
+        """Send one frame (damaged as it says; ``rng`` picks the flipped bit); False if it could not be sent."""
 
     @abstractmethod
     def close(self) -> None:
@@ -147,15 +212,17 @@ class SerialPtyLink(EmulatorLink):
         self.bad_frames = self.decoder.stats.bad_frames
         return msgs
 
-    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
-        frame = bytearray(serial_frames.encode(msg))
-        if corrupt:
-            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+    def send(self, frame: WireFrame, rng: random.Random) -> bool:
+        data = bytearray(serial_frames.encode(frame.msg))
+        if frame.corrupt:
+            data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+        if frame.truncate:
+            del data[max(1, len(data) - frame.truncate):]
         with self._lock:
             if self._master is None:
                 return False
             try:
-                return os.write(self._master, frame) == len(frame)
+                return os.write(self._master, data) == len(data)
             except OSError:  # buffer full (no reader) or gone
                 return False
 
@@ -164,20 +231,65 @@ class SerialPtyLink(EmulatorLink):
 
 
 class CanLink(EmulatorLink):
-    """The board on a python-can interface (by name), with the ids of :mod:`.protocol.can_frames`."""
+    """The board on a python-can interface (by name), with the ids of :mod:`.protocol.can_frames`.
+
+    A bus that fails (raises on receive or send, or was shut down under the link) is shut down
+    and made again by :func:`~kw_controller_node.boards.can_board.make_bus`, at most every
+    ``reconnect_interval`` seconds, as the host's adapter does; meanwhile nothing is sent.
+    The first bus is made in the constructor, which raises ``LinkDown`` if it cannot be.
+    """
 
     def __init__(self, interface: str, channel: Any, *, base_id: int = can_frames.DEFAULT_BASE_ID,
-                 bus_kwargs: Optional[dict] = None) -> None:
+                 bus_kwargs: Optional[dict] = None, reconnect_interval: float = 0.2) -> None:
+        self.interface = interface
+        self.channel = channel
+        self.bus_kwargs = dict(bus_kwargs or {})
         self.base_id = base_id
+        self.reconnect_interval = reconnect_interval
         self.decoder = can_frames.CanDecoder(base_id)
-        self.bus = make_bus(interface, channel, **(bus_kwargs or {}))
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        self.bus: Optional[can.BusABC] = make_bus(interface, channel, **self.bus_kwargs)
+        self.reopens = 0
+        self.last_error = ""
+        self._retry_at = 0.0
+
+    def _live_bus(self) -> Optional[can.BusABC]:
+        """The bus, made again if it went away and the retry time has come; None meanwhile."""
+        bus = self.bus
+        if bus is not None:  # without the lock: a receive must not wait for a send's timeout
+            return bus
+        with self._lock:
+            if self.bus is None and time.monotonic() >= self._retry_at:
+                try:
+                    self.bus = make_bus(self.interface, self.channel, **self.bus_kwargs)
+                    self.reopens += 1
+                except LinkDown as exc:
+                    self.last_error = str(exc)
+                    self._retry_at = time.monotonic() + self.reconnect_interval
+            return self.bus
+
+    def _lost(self, bus: can.BusABC, exc: Exception) -> None:
+        """``bus`` failed: shut it down, and make a new one after ``reconnect_interval``."""
+        with self._lock:
+            if self.bus is not bus:
+                return  # another thread has dealt with it already
+            self.bus = None
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            self._retry_at = time.monotonic() + self.reconnect_interval
+        try:
+            bus.shutdown()
+        except Exception:  # shutting down a broken bus may fail in any way; it is gone anyway
+            pass
 
     def recv(self, timeout: float) -> list[Message]:
-        try:
-            frame = self.bus.recv(timeout)
-        except (can.CanError, OSError, ValueError):
+        bus = self._live_bus()
+        if bus is None:
             time.sleep(timeout)
+            return []
+        try:
+            frame = bus.recv(timeout)
+        except (can.CanError, OSError, ValueError) as exc:
+            self._lost(bus, exc)
             return []
         if frame is None:
             return []
@@ -186,26 +298,38 @@ class CanLink(EmulatorLink):
         self.bad_frames = self.decoder.stats.bad_frames
         return [] if msg is None else [msg]
 
-    def send(self, msg: Message, corrupt: bool, rng: random.Random) -> bool:
-        if corrupt:
-            frame = can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, data=b"")
+    def send(self, frame: WireFrame, rng: random.Random) -> bool:
+        if frame.corrupt:
+            out = can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, data=b"")
         else:
-            arb, data = can_frames.encode(msg, self.base_id)
-            frame = can.Message(arbitration_id=arb, data=data, is_extended_id=False)
+            arb, data = can_frames.encode(frame.msg, self.base_id)
+            out = can.Message(arbitration_id=arb, data=data[:max(0, len(data) - frame.truncate)],
+                              is_extended_id=False)
         with self._lock:
+            bus = self._live_bus()
+            if bus is None:
+                return False
             try:
-                self.bus.send(frame, timeout=0.2)
-            except (can.CanError, OSError, ValueError):
+                bus.send(out, timeout=0.2)
+            except (can.CanError, OSError, ValueError) as exc:
+                self._lost(bus, exc)
                 return False
         return True
 
     def send_raw(self, frame: can.Message) -> None:
         """Put any frame on the bus (for tests of foreign, malformed and error frames)."""
         with self._lock:
-            self.bus.send(frame)
+            bus = self._live_bus()
+            if bus is None:
+                raise LinkDown(f"CAN interface {self.interface!r}: the bus is down ({self.last_error})")
+            bus.send(frame)
 
     def close(self) -> None:
-        self.bus.shutdown()
+        with self._lock:
+            bus, self.bus = self.bus, None
+            self._retry_at = float("inf")  # closed: never made again
+        if bus is not None:
+            bus.shutdown()
 
 
 @dataclass
@@ -214,8 +338,15 @@ class EmulatorStats:
 
     switch_events: int = 0
     frames_sent: int = 0
-    frames_dropped: int = 0  # by fault injection
-    frames_corrupted: int = 0
+    frames_dropped: int = 0  # by fault injection (loss)
+    frames_corrupted: int = 0  # bit flipped / error frame
+    frames_forged: int = 0  # a field changed, CRC valid
+    frames_truncated: int = 0
+    frames_duplicated: int = 0
+    frames_replayed: int = 0
+    frames_reordered: int = 0
+    stalls: int = 0
+    resets: int = 0
     send_failures: int = 0  # no reader, or the wire is gone
     commands: int = 0
     heartbeats_rx: int = 0
@@ -266,6 +397,9 @@ class BoardEmulator:
         # overtakes the event it counts, and frames leave in the order they were made.
         self._send_lock = threading.RLock()
         self._last_release = 0.0  # monotonic time the last frame to the host leaves at (FIFO)
+        self._stall_until = 0.0  # monotonic time a stall ends at: no frame leaves before it
+        self._held: list[WireFrame] = []  # frames held back by reorder until the next frame
+        self._history: Deque[SwitchEvent] = collections.deque(maxlen=256)  # what replay re-sends
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -308,6 +442,39 @@ class BoardEmulator:
             self.faults = faults
             self._rng = random.Random(faults.seed)
 
+    def stall(self, seconds: float) -> None:
+        """Stop transmitting for ``seconds`` from now (one-shot): frames made meanwhile (heartbeats,
+        events, acks) leave late, in order, when it ends; reception and clutch commands go on."""
+        if not seconds >= 0:
+            raise ValueError(f"stall: expected a duration >= 0 s, got {seconds!r}")
+        with self._send_lock:
+            self._stall_until = max(self._stall_until, time.monotonic() + seconds)
+            self.stats.stalls += 1
+
+    def reset(self, clock_jump: bool = True) -> int:
+        """Restart the board (one-shot) and return its new boot id (the old one + 1).
+
+        As a real reboot: switch events numbered from 0 again, frames not yet sent and clutch
+        commands not yet applied are lost, a stall ends, and the board holds its safe state (both
+        clutches engaged) until the host is heard. With ``clock_jump`` the board clock restarts
+        from 0; without, it goes on (a board whose clock survives the reset).
+        """
+        with self._send_lock:
+            with self._cv:
+                self._heap.clear()
+            self.boot = (self.boot + 1) & U8
+            self._switch_seq = 0
+            if clock_jump:
+                self._t0 = time.monotonic_ns()
+            self._last_release = self._stall_until = 0.0
+            self._held = []
+            self._history.clear()
+            self._host_seen = None
+            self.applied_seq = None
+            self.stats.resets += 1
+            self._set_safe()
+            return self.boot
+
     def switch(self, switch: Switch, closed: bool, t_us: Optional[int] = None) -> SwitchEvent:
         """A switch edge on the board: send it to the host (through the fault injection)."""
         with self._send_lock:
@@ -327,28 +494,50 @@ class BoardEmulator:
             self._cv.notify()
 
     def _to_host(self, msg: Message) -> None:
-        """Send ``msg`` through the fault injection; delayed frames keep their order (a wire is FIFO)."""
+        """Send ``msg`` through the fault injection (see :class:`FaultInjection` for the order)."""
         with self._send_lock:
-            f = self.faults
-            drop = f.loss > 0 and self._rng.random() < f.loss
-            corrupt = f.corruption > 0 and self._rng.random() < f.corruption
-            delay = f.latency_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s > 0 else 0.0)
-            if drop:
-                self.stats.frames_dropped += 1
-                return
-            if corrupt:
-                self.stats.frames_corrupted += 1
-            now = time.monotonic()
-            release = max(now + delay, self._last_release)
-            self._last_release = release
-            if release > now:
-                self._schedule(release, lambda: self._send(msg, corrupt))
-            else:
-                self._send(msg, corrupt)
+            f, rng, stats = self.faults, self._rng, self.stats
 
-    def _send(self, msg: Message, corrupt: bool) -> None:
+            def hit(p: float) -> bool:
+                return p > 0 and rng.random() < p
+
+            if isinstance(msg, SwitchEvent):
+                self._history.append(msg)
+            drop, corrupt = hit(f.loss), hit(f.corruption)
+            delay = f.latency_s + (rng.uniform(0.0, f.jitter_s) if f.jitter_s > 0 else 0.0)
+            if drop:
+                stats.frames_dropped += 1
+                return
+            if hit(f.forge):
+                msg = forge(msg, rng)
+                stats.frames_forged += 1
+            frames = [WireFrame(msg, corrupt, f.truncate_bytes if hit(f.truncate) else 0)]
+            stats.frames_corrupted += corrupt
+            stats.frames_truncated += frames[0].truncate > 0
+            if hit(f.duplicate):
+                frames.append(frames[0])
+                stats.frames_duplicated += 1
+            if hit(f.replay) and len(self._history) >= f.replay_depth:
+                frames.append(WireFrame(self._history[-f.replay_depth]))
+                stats.frames_replayed += 1
+            if not self._held and hit(f.reorder):
+                self._held = frames  # leaves after the next frame (a heartbeat comes within its period)
+                stats.frames_reordered += 1
+                return
+            frames, self._held = frames + self._held, []
+            now = time.monotonic()
+            # A wire is FIFO: a frame never leaves before the one made before it, nor during a stall.
+            release = max(now + delay, self._last_release, self._stall_until)
+            self._last_release = release
+            for frame in frames:
+                if release > now:
+                    self._schedule(release, lambda fr=frame: self._send(fr))
+                else:
+                    self._send(frame)
+
+    def _send(self, frame: WireFrame) -> None:
         with self._send_lock:
-            ok = self.link.send(msg, corrupt, self._rng)
+            ok = self.link.send(frame, self._rng)
         if ok:
             self.stats.frames_sent += 1
         else:

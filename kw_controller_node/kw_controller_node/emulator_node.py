@@ -10,9 +10,24 @@ serial and CAN adapters can be driven by the simulated walker:
   on one board clock.
 * ``/board/clutch_state`` (kw_msgs/ClutchState, reliable, transient local) out: the clutches as
   the board applies them (the commands received over the wire, after ``clutch_delay``; both
-  engaged when the host's heartbeat stops), published once at start too.
-* Fault injection, settable while running: ``latency``, ``jitter``, ``loss``, ``corruption``,
-  ``clutch_delay``, ``seed`` (see :class:`kw_controller_node.emulator.FaultInjection`).
+  engaged when the host's heartbeat stops or the board is reset), published once at start too.
+  ``header.stamp`` is this node's ROS clock at the moment the board applied the state (not when
+  it was published), ``board_time_us`` the board's clock then.
+* Fault injection, parameters settable while running (see
+  :class:`kw_controller_node.emulator.FaultInjection`; a value out of range is refused with the
+  reason): ``latency``, ``jitter``, ``clutch_delay`` (s); the probabilities per board frame
+  ``loss``, ``corruption`` (bad CRC), ``forge`` (seq, boot or time changed, valid CRC),
+  ``truncate`` (its last ``truncate_bytes`` bytes missing), ``duplicate``, ``replay`` (a switch
+  event from ``replay_depth`` events ago sent again) and ``reorder`` (swapped with the next
+  frame); ``seed`` (setting any of them restarts the random stream from it).
+* One-shot actions, services (std_srvs/Trigger), with their parameter:
+
+  - ``~/stall`` (``/kw_board_emulator/stall``): the board sends nothing for ``stall_duration``
+    s from now; what it makes meanwhile leaves late, in order, when the stall ends; it still
+    receives and applies clutch commands;
+  - ``~/reset`` (``/kw_board_emulator/reset``): the board restarts: boot id + 1, switch events
+    numbered from 0, safe state (both clutches engaged) until the host is heard; with
+    ``reset_clock_jump`` (default true) its clock restarts from 0, without it goes on.
 
 The first line on stdout is where the controller finds the board: the serial port's path
 (``port_link`` when given: a symbolic link to the pty, replaced on each start, removed on exit)
@@ -25,7 +40,9 @@ from typing import Optional
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.time import Time
 from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
@@ -39,7 +56,9 @@ NODE_NAME = "kw_board_emulator"
 
 # Parameter name -> FaultInjection field.
 FAULT_FIELDS = {"latency": "latency_s", "jitter": "jitter_s", "loss": "loss", "corruption": "corruption",
-                "clutch_delay": "clutch_delay_s", "seed": "seed"}
+                "clutch_delay": "clutch_delay_s", "seed": "seed", "duplicate": "duplicate", "replay": "replay",
+                "replay_depth": "replay_depth", "reorder": "reorder", "truncate": "truncate",
+                "truncate_bytes": "truncate_bytes", "forge": "forge"}
 
 PARAMETERS = (
     Param("link", "serial", "wire: serial (a pty pair made here) or can (a python-can interface)",
@@ -60,6 +79,18 @@ PARAMETERS = (
           "can: an error frame instead)", limits=(0.0, 1.0)),
     Param("clutch_delay", 0.0, "s between a clutch command's arrival and the board applying it", limits=(0.0, 10.0)),
     Param("seed", 0, "seed of the injected faults' random stream", limits=(0, 2**31 - 1)),
+    Param("forge", 0.0, "probability that a board-to-host frame has its seq, boot or time field changed and a "
+          "valid CRC (never its switch or state)", limits=(0.0, 1.0)),
+    Param("truncate", 0.0, "probability that a board-to-host frame loses its last truncate_bytes bytes (can: a "
+          "shorter DLC)", limits=(0.0, 1.0)),
+    Param("truncate_bytes", 1, "bytes a truncated frame lacks", limits=(1, 16)),
+    Param("duplicate", 0.0, "probability that a board-to-host frame is sent twice", limits=(0.0, 1.0)),
+    Param("replay", 0.0, "probability that a board-to-host frame is followed by a switch event sent earlier "
+          "(replay_depth events ago)", limits=(0.0, 1.0)),
+    Param("replay_depth", 4, "how many switch events back a replayed one is (1: the latest)", limits=(1, 256)),
+    Param("reorder", 0.0, "probability that a board-to-host frame is swapped with the next one", limits=(0.0, 1.0)),
+    Param("stall_duration", 0.2, "s the board sends nothing for at each ~/stall call", limits=(0.0, 60.0)),
+    Param("reset_clock_jump", True, "~/reset restarts the board clock from 0 (false: the clock goes on)"),
 )
 
 
@@ -82,12 +113,14 @@ class BoardEmulatorNode(Node):
         self.faults = FaultInjection(**{f: value(p) for p, f in FAULT_FIELDS.items()})
         link, self.location = self._make_link()
         self.clutch_pub = self.create_publisher(ClutchStateMsg, "/board/clutch_state", CLUTCH_STATE_QOS)
-        self._inbox: Inbox[tuple[ClutchCommand, int, int]] = Inbox(self, self._publish_clutch)
+        self._inbox: Inbox[tuple[ClutchCommand, int, int, Time]] = Inbox(self, self._publish_clutch)
         self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, faults=self.faults,
                                       heartbeat_period=value("heartbeat_period"), host_timeout=value("host_timeout"))
         self.switch_sub = self.create_subscription(SwitchEventMsg, "/board/switches", self._on_switch, SWITCHES_QOS)
+        self.create_service(Trigger, "~/stall", self._srv_stall)
+        self.create_service(Trigger, "~/reset", self._srv_reset)
         self.bad_switch_events = 0
-        self._publish_clutch((self.emulator.clutches, 0, self.emulator.now_us()))
+        self._publish_clutch((self.emulator.clutches, 0, self.emulator.now_us(), self.get_clock().now()))
         self.emulator.start()
         # The first line on stdout: where the controller finds the board. Printed inside the
         # constructor's guard, so that a SIGINT arriving now still destroys the node.
@@ -133,13 +166,30 @@ class BoardEmulatorNode(Node):
         self.emulator.switch(Switch(msg.switch_id), bool(msg.closed))
 
     def _on_clutch(self, clutches: ClutchCommand, t_us: int) -> None:
-        # On an emulator thread: hand over to the executor thread.
+        # On an emulator thread: stamp now (when the board applied it), publish on the executor thread.
         seq = self.emulator.applied_seq
-        self._inbox.put((clutches, 0 if seq is None else seq, t_us))
+        self._inbox.put((clutches, 0 if seq is None else seq, t_us, self.get_clock().now()))
 
-    def _publish_clutch(self, item: tuple[ClutchCommand, int, int]) -> None:
-        clutches, seq, t_us = item
-        self.clutch_pub.publish(clutch_state_msg(clutches, seq, t_us, self.get_clock().now().to_msg()))
+    def _publish_clutch(self, item: tuple[ClutchCommand, int, int, Time]) -> None:
+        clutches, seq, t_us, applied = item
+        self.clutch_pub.publish(clutch_state_msg(clutches, seq, t_us, applied.to_msg()))
+
+    def _srv_stall(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        seconds = self.get_parameter("stall_duration").value
+        self.emulator.stall(seconds)
+        response.success, response.message = True, f"board transmissions stalled for {seconds:g} s"
+        self.get_logger().warning(response.message)
+        return response
+
+    def _srv_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        jump = self.get_parameter("reset_clock_jump").value
+        old = self.emulator.boot
+        new = self.emulator.reset(clock_jump=jump)
+        response.success = True
+        response.message = (f"board reset: boot {old} -> {new}, switch events from seq 0, safe state, clock "
+                            + ("restarted from 0" if jump else "going on"))
+        self.get_logger().warning(response.message)
+        return response
 
     def close(self) -> None:
         """Stop the emulated board and release the wire (the pty and its link go away)."""
