@@ -77,13 +77,17 @@ class Streams:
             lambda m: self.clutches.append((_ns(m.header.stamp), tuple(bool(x) for x in m.engaged))), latched)
 
     def heel_strikes_on_host_clock(self) -> list[tuple[int, int]]:
-        """(host ns, landing pair) of every heel strike, placed by its foot switch."""
+        """(host ns, landing pair) of every heel strike, placed by its foot switch. The simulator
+        publishes the GaitEvent just before the switch: only the last heel strike may lack its
+        switch (SIGINT came between the two; the board never heard of it)."""
         out = []
-        for t_us, pair in self.heels:
+        for k, (t_us, pair) in enumerate(self.heels):
             switch = FOOT_SWITCH[pair]
             # stamp() and board_time_us() round the same simulation time separately: 1 us apart at most.
-            host = next((self.foot_closings[k] for k in ((switch, t_us), (switch, t_us - 1), (switch, t_us + 1))
-                         if k in self.foot_closings), None)
+            host = next((self.foot_closings[key] for key in ((switch, t_us), (switch, t_us - 1), (switch, t_us + 1))
+                         if key in self.foot_closings), None)
+            if host is None and k == len(self.heels) - 1:
+                break
             assert host is not None, f"no foot switch {switch} published for the heel strike at {t_us} us"
             out.append((host, pair))
         return out
