@@ -22,7 +22,7 @@ import tempfile
 import threading
 import time
 
-from kw_controller_node.boards.base import SwitchReceived
+from kw_controller_node.boards.events import SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, SerialPtyLink

@@ -12,7 +12,7 @@ from test_controller_node import TIMEOUT, Watch
 
 from std_srvs.srv import Trigger
 
-from kw_controller_node.boards.base import AckReceived, LinkChanged, SwitchReceived
+from kw_controller_node.boards.events import AckReceived, LinkChanged, SwitchReceived
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.signals import ClutchCommand, Switch
 

@@ -87,3 +87,44 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
     assert after <= 5, f"{after} steps after the controller stopped before the fall"
     sim.stop_and_check()
     emulator.stop_and_check()
+
+
+def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros_client, tmp_path) -> None:
+    """The controller dies mid-walk and a new one starts: it is disarmed (both clutches engaged,
+    the walker goes on as a compass gait, scuffs ignored); armed, it releases no clutch before the
+    next heel strike, and then walks the kneed gait again."""
+    if sim_node_reason():
+        pytest.skip(sim_node_reason())
+    gait = Gait(ros_client)
+    watch = Watch(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
+    first = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the first controller's link up")
+    assert watch.call("arm").success
+    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "publish_rate:=50.0",
+                          "-p", "publish_clock:=false")
+    ros_client.spin_until(lambda: gait.heel_strikes >= 4, 60.0, "4 heel strikes with the first controller")
+
+    first.stop_and_check()
+    second = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up and not watch.state.armed,
+                "the new controller up, disarmed")
+    n_states, heel_before = len(watch.clutch_states), gait.heel_strikes
+    ros_client.spin_until(lambda: gait.heel_strikes >= heel_before + 2, 30.0, "two compass steps, disarmed")
+    disarmed = [tuple(bool(x) for x in cs.engaged) for cs in watch.clutch_states[n_states:]]
+    assert all(c == SAFE for c in disarmed), disarmed
+    assert watch.clutches() == SAFE
+
+    n_states, heel_at_arm = len(watch.clutch_states), gait.heel_strikes
+    heel_seen_at: list[int] = []  # clutch states received when the first heel strike after arming arrived
+    assert watch.call("arm").success
+    ros_client.spin_until(lambda: gait.heel_strikes > heel_at_arm or heel_seen_at.append(len(watch.clutch_states)),
+                          30.0, "a heel strike after arming")
+    before_landing = [tuple(bool(x) for x in cs.engaged) for cs in watch.clutch_states[n_states:]]
+    assert all(c == SAFE for c in before_landing), f"released before a landing: {before_landing}"
+    ros_client.spin_until(lambda: watch.state.steps >= 4, 30.0, "the kneed gait again under the new controller")
+    assert not gait.falls, gait.falls
+    assert any(tuple(bool(x) for x in cs.engaged) != SAFE for cs in watch.clutch_states[n_states:])
+    second.stop_and_check()
+    sim.stop_and_check()
+    emulator.stop_and_check()

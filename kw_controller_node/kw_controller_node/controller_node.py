@@ -44,8 +44,9 @@ from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
 from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
 from kw_msgs.msg import ControllerState
 
-from kw_controller_node.boards.base import (
-    AckReceived, BoardAdapter, BoardEvent, BoardFault, LinkChanged, SwitchReceived)
+from kw_controller_node.boards.base import BoardAdapter
+from kw_controller_node.boards.events import AckReceived, BoardEvent, BoardFault, SwitchReceived
+from kw_controller_node.boards.link import react
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.boards.sim_board import SimBoard
@@ -66,6 +67,8 @@ PARAMETERS = (
     Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
     Param("debounce", 0.005, "s of board time: a closing of a switch this soon after its last accepted one "
           "is a bounce", limits=(0.0, 1.0)),
+    Param("sync_max_age", 0.1, "s: the oldest a heel strike may be (board time to handling) and still tell an "
+          "armed, syncing controller which pair stands", limits=(0.001, 1.0)),
     Param("heartbeat_timeout", 0.05, "s without a board heartbeat before the link is lost, and the most the "
           "adapter's loop may run late before HOST_STALL (serial, can)", limits=(0.02, 10.0)),
     Param("clutch_timeout", 0.1, "s after a clutch command by which the board must report it applied, else "
@@ -120,7 +123,8 @@ class ControllerNode(Node):
         declare_all(self, PARAMETERS)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self.board_kind: str = value("board")
-        self.fsm = ClutchFsm(debounce_us=round(value("debounce") * 1e6))
+        self.fsm = ClutchFsm(debounce_us=round(value("debounce") * 1e6),
+                             sync_max_age_us=round(value("sync_max_age") * 1e6))
         self.last_fault = ""
         self.last_latency = math.nan
         self.last_ack_rtt = math.nan
@@ -201,6 +205,8 @@ class ControllerNode(Node):
             for p in params:
                 if p.name == "debounce":
                     fsm.debounce_us = round(p.value * 1e6)
+                elif p.name == "sync_max_age":
+                    fsm.sync_max_age_us = round(p.value * 1e6)
                 elif p.name in ("heartbeat_timeout", "clutch_timeout") and isinstance(self.adapter, BoardAdapter):
                     setattr(self.adapter, p.name, p.value)
         return SetParametersResult(successful=True)
@@ -213,32 +219,30 @@ class ControllerNode(Node):
 
     # -- board events (executor thread) --------------------------------------------------------
     def _on_board_event(self, event: BoardEvent) -> None:
+        if isinstance(event, AckReceived):
+            if event.rtt_s is not None:
+                self.last_ack_rtt = event.rtt_s
+            return
+        reaction = react(self.fsm, event, time.monotonic_ns())
+        assert reaction is not None
         if isinstance(event, SwitchReceived):
             ev = event.event
-            reaction = self.fsm.on_switch(ev.switch, ev.closed, event.board_us)
             if reaction.fault is not None:
                 self._note_fault(reaction, f"{ev.switch.name} {'closed' if ev.closed else 'opened'} in "
                                            f"{self.fsm.state.name if reaction.fell else 'the cycle'} "
                                            f"(board t={event.board_us} us, seq {ev.seq})")
             self._apply(reaction, cause=event)
-        elif isinstance(event, AckReceived):
-            if event.rtt_s is not None:
-                self.last_ack_rtt = event.rtt_s
         elif isinstance(event, BoardFault):
-            reaction = self.fsm.doubt(event.kind)
             self._note_fault(reaction, event.detail)
             self._apply(reaction)
-        elif isinstance(event, LinkChanged):
-            if event.up:
-                self.get_logger().info(f"board link up: {event.reason}")
-                reaction = self.fsm.link_up()
-                self._write(self.fsm.command)  # what the machine holds (the adapter re-sent it too)
-                self._apply(reaction)
-            else:
-                self.get_logger().error(f"board link lost: {event.reason}; clutches to the safe state")
-                reaction = self.fsm.link_lost()
-                self._note_fault(reaction, event.reason)
-                self._apply(reaction)
+        elif event.up:
+            self.get_logger().info(f"board link up: {event.reason}")
+            self._write(self.fsm.command)  # what the machine holds (the adapter re-sent it too)
+            self._apply(reaction)
+        else:
+            self.get_logger().error(f"board link lost: {event.reason}; clutches to the safe state")
+            self._note_fault(reaction, event.reason)
+            self._apply(reaction)
 
     def _note_fault(self, reaction: Reaction, detail: str) -> None:
         assert reaction.fault is not None
@@ -356,6 +360,7 @@ class ControllerNode(Node):
                  else DiagnosticStatus.WARN if c.faults or state is FsmState.SYNCING else DiagnosticStatus.OK)
         fsm = status("state machine", level, f"{state.name}" + (f"; last fault {self.last_fault}" if self.last_fault else ""),
                      state=state.name, armed=self.fsm.armed, steps=c.heelstrikes, accepted=c.accepted, syncs=c.syncs,
+                     stale_landings=c.stale_landings,
                      bounces=c.bounces, ignored=c.ignored, faults=c.faults,
                      **{f"faults_{k.name.lower()}": n for k, n in c.faults_by_kind.items()})
         msg = DiagnosticArray()

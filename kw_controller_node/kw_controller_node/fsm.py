@@ -15,7 +15,8 @@ Rules (also in ``docs/board-protocol.md``):
   a walking state: it enters ``SYNCING`` (both engaged) and the machine starts walking at the
   next heelstrike it sees, because a foot that lands is the one unambiguous fact about which pair
   stands: the pair that landed last carries the robot. Its clutch stays engaged; the other pair
-  is released and swings.
+  is released and swings. Only a fresh landing counts (``sync_max_age_us``): a late one may have
+  been followed by a landing of the other pair that is still on its way.
 * **Fail safe on doubt.** A fault that leaves the machine unsure of who stands (a lost event, a
   board restart, a sequence that contradicts itself, a duplicate storm, the board in its safe
   state, a clutch that is not what was commanded, a stalled host, a clock that runs backwards:
@@ -166,6 +167,7 @@ class FsmCounters:
     accepted: int = 0  # awaited edges (each advances the cycle by one state)
     heelstrikes: int = 0  # accepted heelstrikes = walking steps
     syncs: int = 0  # heelstrikes that ended a SYNCING
+    stale_landings: int = 0  # heelstrikes too old to end a SYNCING (later news may be on its way)
     bounces: int = 0
     ignored: int = 0
     faults: int = 0
@@ -181,12 +183,18 @@ class ClutchFsm:
 
     Args:
         debounce_us: the debounce window in microseconds of board time (>= 0).
+        sync_max_age_us: the oldest a heelstrike may be (from the board's time of it to its
+            handling) and still end a ``SYNCING``: an older one may have been followed by a landing
+            of the other pair that is still on its way (a stalled wire or host delivers in bursts).
     """
 
-    def __init__(self, debounce_us: int = 5000) -> None:
+    def __init__(self, debounce_us: int = 5000, sync_max_age_us: int = 100_000) -> None:
         if debounce_us < 0:
             raise FsmError(f"debounce_us must be >= 0, got {debounce_us}")
+        if sync_max_age_us <= 0:
+            raise FsmError(f"sync_max_age_us must be > 0, got {sync_max_age_us}")
         self.debounce_us = int(debounce_us)
+        self.sync_max_age_us = int(sync_max_age_us)
         self.counters = FsmCounters()
         self.switch_closed: dict[Switch, Optional[bool]] = {s: None for s in Switch}
         self._last_close_us: dict[Switch, Optional[int]] = {s: None for s in Switch}
@@ -225,8 +233,9 @@ class ClutchFsm:
         self._last_close_us = {s: None for s in Switch}
         self._last_t_us = None
 
-    def on_switch(self, switch: Switch, closed: bool, t_us: int) -> Reaction:
-        """Feed one switch edge: ``switch`` is now ``closed`` (True) or open, at board time ``t_us``."""
+    def on_switch(self, switch: Switch, closed: bool, t_us: int, age_us: int = 0) -> Reaction:
+        """Feed one switch edge: ``switch`` is now ``closed`` (True) or open, at board time ``t_us``;
+        ``age_us``: how long ago that was, by the host's clock (0 when unknown: a simulated board)."""
         switch = Switch(switch)
         self.counters.events += 1
         if self._last_t_us is not None and t_us < self._last_t_us:
@@ -246,6 +255,9 @@ class ClutchFsm:
             return self._go(self._state, Outcome.BOUNCE)
         self._last_close_us[switch] = t_us
         if self._state is FsmState.SYNCING and not switch.is_knee:
+            if age_us > self.sync_max_age_us:
+                self.counters.stale_landings += 1
+                return self._go(self._state, Outcome.IGNORED)
             self.counters.syncs += 1
             return self._go(FsmState.swing_start(switch.pair.other()), Outcome.SYNCED)
         if not self._state.walking:

@@ -8,7 +8,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from kw_controller_node.boards.base import BoardAdapter, BoardEvent, LinkChanged
+from kw_controller_node.boards.base import BoardAdapter
+from kw_controller_node.boards.events import BoardEvent, LinkChanged
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink

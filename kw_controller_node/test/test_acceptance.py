@@ -124,9 +124,10 @@ def test_a_heartbeat_overtaken_by_an_event_is_no_fault() -> None:
     # CAN: the heartbeat was queued (next_seq n), then event n won arbitration.
     board = Board()
     sync = synced(board)
+    board.t_us += 10_000
     hb = board.heartbeat()
-    assert sync.switch(board.event(), MS).accepted
-    v = sync.heartbeat(hb, 2 * MS)
+    assert sync.switch(board.event(), 10 * MS).accepted
+    v = sync.heartbeat(hb, 11 * MS)
     assert v.accepted and v.fault is None and sync.expected == board.next_seq
 
 
@@ -208,3 +209,86 @@ def test_jitter_in_arrival_raises_nothing(delays_ms: list[int]) -> None:
         arrival = max(arrival, (i + 1) * 2 * MS + d * MS)
         v = sync.heartbeat(frame, arrival) if isinstance(frame, BoardHeartbeat) else sync.switch(frame, arrival)
         assert v.accepted and v.fault is None, v
+
+
+def test_an_event_behind_the_numbering_never_believed_is_a_mismatch() -> None:
+    # A swap of neighbours: event n+1 first (n lost: a doubt), then n, whose number was passed.
+    board = Board()
+    sync = synced(board)
+    first, second = board.event(), board.event(Switch.INNER_FOOT)
+    assert sync.switch(second, MS).fault is FaultKind.EVENTS_LOST
+    v = sync.switch(first, 2 * MS)
+    assert v.rejected is Rejection.OUT_OF_ORDER and v.fault is FaultKind.SEQUENCE_MISMATCH
+
+
+def test_a_forged_number_ahead_is_followed_by_the_board_count_and_never_believed_twice() -> None:
+    board = Board(t0_us=1_000_000)
+    sync = synced(board)
+    board.t_us += 1000
+    real = board.event(Switch.INNER_FOOT)
+    forged = SwitchEvent(real.switch, True, real.t_us, real.seq + 4, real.boot)  # a valid CRC, a believable lie
+    assert sync.switch(forged, MS).fault is FaultKind.EVENTS_LOST
+    board.t_us += 10_000
+    # The board says its next event is 1: behind, over numbers never believed: the board's count rules.
+    v = sync.heartbeat(board.heartbeat(), 11 * MS)
+    assert v.fault is FaultKind.SEQUENCE_MISMATCH and sync.expected == 1
+    for i in range(3):
+        board.t_us += 1000
+        assert sync.switch(board.event(), (12 + i) * MS).accepted  # seq 1..3
+    board.t_us += 1000
+    assert sync.switch(board.event(), 16 * MS).rejected is Rejection.DUPLICATE  # seq 4: the lie's number
+    assert sync.switch(forged, 17 * MS).rejected is Rejection.DUPLICATE
+
+
+def test_a_boot_flip_back_goes_on_where_that_boot_was_left() -> None:
+    # A forged heartbeat of another boot, then the real board again: its old, delayed frames stay old.
+    board = Board(boot=7, t0_us=1_000_000)
+    sync = synced(board, 0)
+    stale_hb = board.heartbeat()
+    old = board.event(Switch.OUTER_FOOT)
+    assert sync.switch(old, MS).accepted
+    board.t_us += 100_000
+    assert sync.heartbeat(board.heartbeat(), 100 * MS).accepted
+    assert sync.switch(board.event(Switch.INNER_FOOT), 100 * MS).accepted
+    forged = BoardHeartbeat(99, 5, 0, SAFE_CLUTCHES)
+    assert sync.heartbeat(forged, 101 * MS).fault is FaultKind.BOARD_RESTART
+    # A delayed heartbeat of boot 7, older than its last believed one: no restart back to it.
+    assert sync.heartbeat(stale_hb, 102 * MS).rejected is Rejection.STALE_HEARTBEAT and sync.boot == 99
+    board.t_us += 10_000
+    v = sync.heartbeat(board.heartbeat(), 110 * MS)  # the real board: boot 7 goes on where it was left
+    assert v.accepted and v.fault is FaultKind.BOARD_RESTART and sync.boot == 7
+    assert sync.switch(old, 111 * MS).rejected is Rejection.DUPLICATE
+    assert sync.expected == board.next_seq
+
+
+def test_board_times_map_onto_the_host_clock_through_a_stall() -> None:
+    # The wire stalls 2 s; 200 heartbeats then arrive in a burst. Host time = board time - 1 s + delay.
+    board = Board(t0_us=1_000_000)
+    sync = synced(board, 0)
+    for i in range(1, 20):
+        board.t_us += 10_000
+        assert sync.heartbeat(board.heartbeat(), i * 10 * MS).accepted
+    burst_ns = 2200 * MS
+    for i in range(200):
+        board.t_us += 10_000
+        assert sync.heartbeat(board.heartbeat(), burst_ns + i * 1000).accepted
+    # The first frames of the burst keep their true age (about 2 s), so an old landing cannot pass
+    # for fresh; a frame sent at the burst's end is fresh.
+    now = burst_ns + 200_000
+    assert abs((now - sync.to_host_ns(1_200_000)) / MS - 2000.2) < 1.0
+    assert abs(sync.board_now_us(now) - 3_200_200) <= 1000
+    fresh = SwitchEvent(Switch.OUTER_FOOT, True, 3_200_000, board.next_seq, board.boot)
+    v = sync.switch(fresh, now)
+    assert v.accepted and (now - sync.to_host_ns(v.board_us)) / MS < 1.0
+
+
+def test_a_copy_of_the_last_heartbeat_is_no_news() -> None:
+    # A bridge or replay repeating the board's last heartbeat must not keep the link alive.
+    board = Board(t0_us=1_000_000)
+    sync = synced(board, 0)
+    hb = board.heartbeat()
+    for i in range(10):
+        assert sync.heartbeat(hb, (10 + i) * 10 * MS).rejected is Rejection.STALE_HEARTBEAT
+    assert sync.counters.restarts == 0
+    board.t_us += 110_000
+    assert sync.heartbeat(board.heartbeat(), 110 * MS).accepted

@@ -8,7 +8,7 @@ import time
 import can
 import pytest
 
-from kw_controller_node.boards.base import AckReceived, BoardFault, SwitchReceived
+from kw_controller_node.boards.events import AckReceived, BoardFault, SwitchReceived
 from kw_controller_node.emulator import FaultInjection, SerialPtyLink
 from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmState
 from kw_controller_node.protocol import serial_frames

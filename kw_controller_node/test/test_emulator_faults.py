@@ -14,7 +14,7 @@ import time
 import pytest
 
 from board_rig import TIMEOUT, Rig, make_rig
-from kw_controller_node.boards.base import BoardFault, SwitchReceived
+from kw_controller_node.boards.events import BoardFault, SwitchReceived
 from kw_controller_node.emulator import BoardEmulator, FaultInjection, SerialPtyLink, forge
 from kw_controller_node.fsm import FaultKind
 from kw_controller_node.protocol import serial_frames

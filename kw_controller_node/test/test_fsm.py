@@ -180,3 +180,15 @@ def test_link_lost_holds_safe_state_until_the_link_and_a_heel_strike() -> None:
 def test_bad_arguments_are_refused() -> None:
     with pytest.raises(FsmError, match="debounce_us"):
         ClutchFsm(debounce_us=-1)
+
+
+def test_only_a_fresh_landing_ends_syncing() -> None:
+    fsm = ClutchFsm(sync_max_age_us=100_000)
+    fsm.arm()
+    # An old landing (a stalled wire's burst): the other pair may have landed since; nothing released.
+    r = fsm.on_switch(IF, True, 1_000_000, age_us=400_000)
+    assert r.outcome is Outcome.IGNORED and fsm.state is FsmState.SYNCING and fsm.counters.stale_landings == 1
+    r = fsm.on_switch(OF, True, 1_400_000, age_us=2_000)
+    assert r.outcome is Outcome.SYNCED and r.command == ClutchCommand(inner=False, outer=True)
+    with pytest.raises(FsmError, match="sync_max_age_us"):
+        ClutchFsm(sync_max_age_us=0)

@@ -12,8 +12,7 @@ neighbours, truncation, a bit flip (serial: in the bytes; CAN: the controller's 
 an error frame), a seq, boot or time field changed and re-encoded (a valid frame), a far-future
 sequence number, arrival jitter and host stalls (arrivals bunched at the stall's end). A changed
 sequence number lands outside the acceptance window (ahead or behind), where the rules must see
-it; a believable one (a few numbers ahead) defeats them today, see
-``test_a_believable_sequence_lie_swallows_a_landing``.
+it; a believable one (a few numbers ahead) is ``test_a_believable_sequence_lie_swallows_no_landing``.
 
 The host side is :class:`kw_controller_node.boards.link.BoardLink` (the adapter's dispatch) and
 :func:`~kw_controller_node.boards.link.react` (the controller node's), with host times from the
@@ -43,7 +42,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from kw_sim_node.joints import LegPair
-from kw_controller_node.boards.base import BoardFault, SwitchReceived
+from kw_controller_node.boards.events import BoardFault, SwitchReceived
 from kw_controller_node.boards.link import BoardLink, HeartbeatBelieved, react
 from kw_controller_node.fsm import ClutchFsm, FaultKind
 from kw_controller_node.protocol.acceptance import BoardSync
@@ -338,7 +337,7 @@ def run_walk(run: list[Sent], faults: list[tuple[str, int, int]], wire_name: str
             was_synced = link.sync.boot
             events = link.receive(msg, u.arrival_ns)
             for event in events:
-                react(fsm, event)
+                react(fsm, event, u.arrival_ns)
                 if isinstance(event, BoardFault):
                     link_faults[event.kind] += 1
                 elif isinstance(event, SwitchReceived):
@@ -436,14 +435,14 @@ def test_no_wire_input_releases_the_stance_clutch(run: list[Sent], faults: list,
     assert problem is None, problem
 
 
-@pytest.mark.xfail(strict=True, reason="BoardSync takes the board's real events after a believed wrong sequence "
-                   "number for duplicates and its heartbeat for CAN reordering: the landing is swallowed silently")
-def test_a_believable_sequence_lie_swallows_a_landing() -> None:
+def test_a_believable_sequence_lie_swallows_no_landing() -> None:
     """The inner landing (seq 1) arrives as seq 5 with a valid CRC: believed (events 1..4 lost, doubt,
-    then the machine syncs on it, rightly: inner stands). The board's real events 2..5, the outer
-    pair's swing and landing among them, are then rejected as duplicates (4, below the storm count),
-    the heartbeat saying next 4 passes as reordering, the one saying next 6 agrees: the machine
-    still releases the outer clutch while the outer pair stands."""
+    then the machine syncs on it, rightly: inner stands). The board's real events 2..4 then come
+    after their numbers were passed (OUT_OF_ORDER: a doubt, both clutches engaged), its real seq 5,
+    the outer landing, is a duplicate of the lie, and the heartbeat saying next 4 contradicts the
+    numbers believed: the machine never releases the outer clutch while the outer pair stands.
+    (Found by this property test in an earlier version of the rules, which took the real events for
+    duplicates and the heartbeat for CAN reordering.)"""
     inner, outer = LegPair.INNER, LegPair.OUTER
     edges = [(1000, Switch.INNER_KNEE, True, outer), (2000, Switch.INNER_FOOT, True, inner),
              (4000, Switch.OUTER_FOOT, False, inner), (6000, Switch.OUTER_KNEE, False, inner),

@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 
-from kw_controller_node.boards.base import SwitchReceived
+from kw_controller_node.boards.events import SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink
 from kw_controller_node.fsm import ClutchFsm

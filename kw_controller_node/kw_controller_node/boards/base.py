@@ -26,63 +26,19 @@ Supervision (``docs/board-protocol.md``, "Link supervision"):
 from __future__ import annotations
 
 import collections
+import dataclasses
 import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Callable, Deque, Optional, Union
+from typing import Deque, Optional
 
+from kw_controller_node.boards.events import AckReceived, BoardFault, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.boards.link import BoardLink, HeartbeatBelieved
 from kw_controller_node.fsm import FaultKind
-from kw_controller_node.protocol.acceptance import BoardSync, SyncCounters, Verdict
-from kw_controller_node.protocol.messages import (
-    BOARD_MESSAGES, U16, U32, BoardHeartbeat, ClutchAck, ClutchCommandMsg, HostHeartbeat, Message, SwitchEvent)
+from kw_controller_node.protocol.acceptance import BoardSync, SyncCounters
+from kw_controller_node.protocol.messages import BOARD_MESSAGES, U16, U32, ClutchCommandMsg, HostHeartbeat, Message
 from kw_controller_node.signals import ClutchCommand
-
-
-@dataclass(frozen=True)
-class SwitchReceived:
-    """A switch event from the board, believed.
-
-    ``host_ns``: time.monotonic_ns() when the frame was decoded. ``board_us``: the board's time on
-    the timeline of its boot (64 bits). ``board_host_ns``: the board time mapped onto the host
-    clock (the earliest the event could have reached the host).
-    """
-
-    event: SwitchEvent
-    host_ns: int
-    board_us: int
-    board_host_ns: int
-
-
-@dataclass(frozen=True)
-class AckReceived:
-    """The board applied a clutch command; ``rtt_s`` is write-to-ack time, or None if the command is unknown."""
-
-    ack: ClutchAck
-    host_ns: int
-    rtt_s: Optional[float]
-
-
-@dataclass(frozen=True)
-class LinkChanged:
-    """The link went up or down; ``reason`` says why (for logs and diagnostics)."""
-
-    up: bool
-    reason: str
-    host_ns: int
-
-
-@dataclass(frozen=True)
-class BoardFault:
-    """Something on the link that leaves the controller unsure of who stands: ``kind`` (a doubt), in words ``detail``."""
-
-    kind: FaultKind
-    detail: str
-    host_ns: int
-
-
-BoardEvent = Union[SwitchReceived, AckReceived, LinkChanged, BoardFault]
-Listener = Callable[[BoardEvent], None]
 
 
 @dataclass
@@ -144,6 +100,7 @@ class BoardAdapter(ABC):
         self.reconnect_interval = reconnect_interval
         self.stats = AdapterStats()
         self.sync = BoardSync()
+        self.link = BoardLink(self.sync)
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
@@ -155,7 +112,6 @@ class BoardAdapter(ABC):
         self._last_command: Optional[ClutchCommand] = None
         self._last_sent: Optional[tuple[int, ClutchCommand, int]] = None  # seq, command, monotonic_ns written
         self._mismatch_reported: Optional[int] = None  # seq of the command a mismatch was raised for
-        self._board_safe = True  # as the board's heartbeats say; a board that was not heard yet is safe
         self._sent: "collections.OrderedDict[int, tuple[int, ClutchCommand]]" = collections.OrderedDict()
 
     # -- transport hooks -------------------------------------------------------------------
@@ -278,8 +234,7 @@ class BoardAdapter(ABC):
                 continue
             self.stats.connects += 1
             self._connected = True
-            self.sync.reset()
-            self._board_safe = True
+            self.link.connected()
             self._last_hb = time.monotonic()
             reason = "closed"
             try:
@@ -322,47 +277,38 @@ class BoardAdapter(ABC):
         self.stats.heartbeats_tx += 1
         self.stats.frames_tx += 1
 
-    def _judge(self, verdict: Verdict) -> bool:
-        """Raise the verdict's fault, count its rejection; True if the frame is believed."""
-        if verdict.rejected is not None:
-            self.stats.last_rejection = verdict.detail
-        if verdict.fault is not None:
-            self._fault(verdict.fault, verdict.detail)
-        return verdict.accepted
-
     def _dispatch(self, msg: Message) -> None:
         host_ns = time.monotonic_ns()
         self.stats.frames_rx += 1
         if not isinstance(msg, BOARD_MESSAGES):
             self.stats.unexpected_messages += 1  # our own kind of frame echoed back: not the board
             return
-        if isinstance(msg, BoardHeartbeat):
-            if not self._judge(self.sync.heartbeat(msg, host_ns)):
-                return
-            self.stats.heartbeats_rx += 1
-            self._last_hb = time.monotonic()
-            self.stats.board_safe_state, self.stats.board_clutches = msg.safe_state, msg.clutches
-            if msg.safe_state and not self._board_safe:
-                self._fault(FaultKind.BOARD_SAFE_STATE, "the board's heartbeat says it holds its safe state "
-                                                        "(it stopped hearing the host)")
-            self._board_safe = msg.safe_state
-            self._set_link(True, f"board heard (boot {msg.boot})")
-        elif isinstance(msg, SwitchEvent):
-            verdict = self.sync.switch(msg, host_ns)
-            if not self._judge(verdict):
-                return
-            self.stats.switch_events += 1
-            assert verdict.board_us is not None
-            self.listener(SwitchReceived(msg, host_ns, verdict.board_us, self.sync.to_host_ns(verdict.board_us)))
-        else:
-            if not self._judge(self.sync.ack(msg, host_ns)):
-                return
-            self.stats.acks += 1
-            sent = self._sent.get(msg.acked_seq)
-            self.listener(AckReceived(msg, host_ns, None if sent is None else (host_ns - sent[0]) * 1e-9))
-            if sent is not None and msg.clutches != sent[1]:
-                self._mismatch(msg.acked_seq, f"the board acknowledged command {msg.acked_seq} with clutches "
-                                              f"{msg.clutches} instead of {sent[1]}")
+        for event in self.link.receive(msg, host_ns):
+            if isinstance(event, HeartbeatBelieved):
+                hb = event.heartbeat
+                self.stats.heartbeats_rx += 1
+                self._last_hb = time.monotonic()
+                self.stats.board_safe_state, self.stats.board_clutches = hb.safe_state, hb.clutches
+                self._set_link(True, f"board heard (boot {hb.boot})")
+            elif isinstance(event, BoardFault):
+                self.stats.faults += 1
+                self.listener(event)
+            elif isinstance(event, SwitchReceived):
+                self.stats.switch_events += 1
+                self.listener(event)
+            else:
+                self._acknowledged(event)
+        self.stats.last_rejection = self.link.last_rejection
+
+    def _acknowledged(self, event: AckReceived) -> None:
+        """An ack believed: its round trip (if the command is known), and the clutches it reports."""
+        ack = event.ack
+        self.stats.acks += 1
+        sent = self._sent.get(ack.acked_seq)
+        self.listener(dataclasses.replace(event, rtt_s=None if sent is None else (event.host_ns - sent[0]) * 1e-9))
+        if sent is not None and ack.clutches != sent[1]:
+            self._mismatch(ack.acked_seq, f"the board acknowledged command {ack.acked_seq} with clutches "
+                                          f"{ack.clutches} instead of {sent[1]}")
 
     def _check_clutches(self) -> None:
         """CLUTCH_MISMATCH when the board's heartbeat still reports other clutches ``clutch_timeout`` after a command."""

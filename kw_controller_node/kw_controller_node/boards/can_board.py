@@ -15,7 +15,8 @@ from typing import Any, Optional
 
 import can
 
-from kw_controller_node.boards.base import BoardAdapter, LinkDown, Listener
+from kw_controller_node.boards.base import BoardAdapter, LinkDown
+from kw_controller_node.boards.events import Listener
 from kw_controller_node.protocol import can_frames
 from kw_controller_node.protocol.messages import Message
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional, Union
 
-from kw_controller_node.boards.base import AckReceived, BoardEvent, BoardFault, LinkChanged, SwitchReceived
+from kw_controller_node.boards.events import AckReceived, BoardEvent, BoardFault, LinkChanged, SwitchReceived
 from kw_controller_node.fsm import ClutchFsm, FaultKind, Reaction
 from kw_controller_node.protocol.acceptance import BoardSync, Verdict
 from kw_controller_node.protocol.messages import BoardHeartbeat, ClutchAck, Message, SwitchEvent
@@ -88,10 +88,12 @@ class BoardLink:
         return [] if verdict.fault is None else [BoardFault(verdict.fault, verdict.detail, host_ns)]
 
 
-def react(fsm: ClutchFsm, event: LinkEvent) -> Optional[Reaction]:
-    """What the controller node does with ``event`` on its state machine (None: nothing)."""
+def react(fsm: ClutchFsm, event: LinkEvent, host_ns: int) -> Optional[Reaction]:
+    """What the controller node does with ``event`` on its state machine at host time ``host_ns``
+    (None: nothing). A switch event's age is from its board time, mapped onto the host clock, to now."""
     if isinstance(event, SwitchReceived):
-        return fsm.on_switch(event.event.switch, event.event.closed, event.board_us)
+        age_us = max(0, host_ns - event.board_host_ns) // 1000
+        return fsm.on_switch(event.event.switch, event.event.closed, event.board_us, age_us)
     if isinstance(event, BoardFault):
         return fsm.doubt(event.kind)
     if isinstance(event, LinkChanged):

@@ -10,7 +10,8 @@ from typing import Optional
 
 import serial
 
-from kw_controller_node.boards.base import BoardAdapter, LinkDown, Listener
+from kw_controller_node.boards.base import BoardAdapter, LinkDown
+from kw_controller_node.boards.events import Listener
 from kw_controller_node.protocol import serial_frames
 from kw_controller_node.protocol.messages import Message
 

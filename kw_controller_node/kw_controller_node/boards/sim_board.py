@@ -30,7 +30,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
 
-from kw_controller_node.boards.base import AdapterStats, BoardFault, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.boards.base import AdapterStats
+from kw_controller_node.boards.events import BoardFault, LinkChanged, Listener, SwitchReceived
 from kw_controller_node.fsm import FaultKind
 from kw_controller_node.protocol.acceptance import Rejection, SyncCounters, serial_delta
 from kw_controller_node.protocol.messages import U16, U32, SwitchEvent
