@@ -27,17 +27,17 @@ def sim_node_reason() -> str:
 
 
 class Gait:
-    """Counts of /walker/events: heel strikes, and falls (a scuff is one: the simulator runs with
-    ``scuff:=fall``, as a real foot cannot pass through the ground)."""
+    """Counts of /walker/events: heel strikes, and falls (a scuff is one when ``scuff_is_fall``: the
+    simulator runs with ``scuff:=fall``, as a real foot cannot pass through the ground)."""
 
-    def __init__(self, client) -> None:
+    def __init__(self, client, scuff_is_fall: bool = True) -> None:
         from kw_msgs.msg import GaitEvent
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         self.client = client
         self.heel_strikes = 0
         self.falls: list[str] = []
-        self.fall_codes = (GaitEvent.FALL, GaitEvent.SCUFF)
+        self.fall_codes = (GaitEvent.FALL, GaitEvent.SCUFF) if scuff_is_fall else (GaitEvent.FALL,)
         self.heel_code = GaitEvent.HEEL_STRIKE
         client.node.create_subscription(GaitEvent, "/walker/events", self._on_event,
                                         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -95,7 +95,7 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     next heel strike, and then walks the kneed gait again."""
     if sim_node_reason():
         pytest.skip(sim_node_reason())
-    gait = Gait(ros_client)
+    gait = Gait(ros_client, scuff_is_fall=False)  # the disarmed compass steps scuff (ignored here)
     watch = Watch(ros_client)
     emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
     first = start_controller(processes, *reach)
@@ -116,10 +116,8 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     assert watch.clutches() == SAFE
 
     n_states, heel_at_arm = len(watch.clutch_states), gait.heel_strikes
-    heel_seen_at: list[int] = []  # clutch states received when the first heel strike after arming arrived
     assert watch.call("arm").success
-    ros_client.spin_until(lambda: gait.heel_strikes > heel_at_arm or heel_seen_at.append(len(watch.clutch_states)),
-                          30.0, "a heel strike after arming")
+    ros_client.spin_until(lambda: gait.heel_strikes > heel_at_arm, 30.0, "a heel strike after arming")
     before_landing = [tuple(bool(x) for x in cs.engaged) for cs in watch.clutch_states[n_states:]]
     assert all(c == SAFE for c in before_landing), f"released before a landing: {before_landing}"
     ros_client.spin_until(lambda: watch.state.steps >= 4, 30.0, "the kneed gait again under the new controller")
