@@ -26,7 +26,7 @@ from kw_controller_node.boards.events import SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, SerialPtyLink
-from kw_controller_node.fsm import ClutchFsm, FsmState
+from kw_controller_node.fsm import ClutchFsm
 from kw_controller_node.signals import Switch
 
 CYCLE = [Switch.INNER_KNEE, Switch.INNER_FOOT, Switch.OUTER_KNEE, Switch.OUTER_FOOT]

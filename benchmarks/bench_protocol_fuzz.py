@@ -34,7 +34,7 @@ from typing import Callable
 from kw_controller_node.protocol import can_frames, serial_frames
 from kw_controller_node.protocol.acceptance import BoardSync
 from kw_controller_node.protocol.messages import (
-    PAYLOAD_LEN, PROTOCOL_VERSION, U8, U16, U32, BoardHeartbeat, ClutchAck, Kind, Message, SwitchEvent)
+    PAYLOAD_LEN, PROTOCOL_VERSION, U16, U32, BoardHeartbeat, ClutchAck, Kind, Message, SwitchEvent)
 from kw_controller_node.signals import ClutchCommand, Switch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "kw_controller_node" / "test"))

@@ -37,7 +37,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
-import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from kw_controller_node.protocol.messages import PAYLOAD_LEN, FrameError, Kind, Message, pack, unpack
+from kw_controller_node.protocol.messages import PAYLOAD_LEN, FrameError, Message, pack, unpack
 
 DEFAULT_BASE_ID = 0x100
 _LENGTHS = {int(k): n for k, n in PAYLOAD_LEN.items()}

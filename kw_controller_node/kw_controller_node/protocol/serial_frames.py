@@ -21,7 +21,7 @@ import struct
 from dataclasses import dataclass
 
 from kw_controller_node.protocol.messages import (
-    PAYLOAD_LEN, PROTOCOL_VERSION, FrameError, Kind, Message, pack, unpack)
+    PAYLOAD_LEN, PROTOCOL_VERSION, FrameError, Message, pack, unpack)
 
 SOF = 0xA5
 HEADER = 4  # SOF, version, kind, len
