@@ -164,22 +164,30 @@ def can_feed(fuzz: object, good: Message) -> tuple[list[Message], int]:
     arb, data, ext, err, rtr = fuzz  # type: ignore[misc]
     out = [dec.decode(arb, data, is_extended_id=ext, is_error_frame=err, is_remote_frame=rtr),
            dec.decode(*can_frames.encode(good))]
-    return [m for m in out if m is not None], 0
+    # Check trials: frames of ours with the right length, whose id's 18-bit check was tried.
+    return [m for m in out if m is not None], dec.stats.bad_check + dec.stats.bad_payload + dec.stats.frames - 1
 
 
 def can_random(rng: random.Random) -> tuple[object, list[Message]]:
-    """A random frame: an id near the base id or anywhere, 0..8 bytes, any flags (mostly none)."""
-    arb = can_frames.DEFAULT_BASE_ID + rng.randrange(16) if rng.random() < 0.5 else rng.randrange(1 << 29)
-    flags = [rng.random() < 0.05 for _ in range(3)]
-    return (arb, rng.randbytes(rng.randint(0, 8)), *flags), []
+    """A random frame: an id of one of our kinds (any check bits) or anywhere, 0..8 bytes, extended
+    (mostly) or standard, error and remote flags now and then."""
+    if rng.random() < 0.5:
+        arb = (can_frames.DEFAULT_BASE_ID + rng.randrange(16)) << can_frames.CHECK_BITS | rng.randrange(
+            1 << can_frames.CHECK_BITS)
+    else:
+        arb = rng.randrange(1 << 29)
+    ext, err, rtr = rng.random() < 0.95, rng.random() < 0.05, rng.random() < 0.05
+    return (arb, rng.randbytes(rng.randint(0, 8)), ext, err, rtr), []
 
 
 def can_mutated(rng: random.Random) -> tuple[object, list[Message]]:
-    """A valid frame with its id and data mutated as bytes (what a CAN controller's CRC would stop)."""
+    """A valid frame with its id and data mutated as bytes: what the bus's CRC stops, but not a
+    serial-to-CAN bridge, a transceiver or a driver (the id's end-to-end check must)."""
     msg, other = random_message(rng), random_message(rng)
     arb, data = can_frames.encode(msg)
-    raw = mutate(rng, arb.to_bytes(2, "little") + data, can_frames.encode(other)[1])
-    return (int.from_bytes(raw[:2].ljust(2, b"\0"), "little") & 0x7FF, raw[2:10], False, False, False), [msg, other]
+    raw = mutate(rng, arb.to_bytes(4, "little") + data, can_frames.encode(other)[1])
+    arb = int.from_bytes(raw[:4].ljust(4, b"\0"), "little") & 0x1FFFFFFF
+    return (arb, raw[4:12], True, False, False), [msg, other]
 
 
 def baseline(n: int, rng: random.Random) -> tuple[float, float]:
@@ -214,22 +222,27 @@ def main() -> None:
             ("serial mutated", args.mutated, serial_mutated, serial_feed, base_serial),
             ("CAN random", args.random, can_random, can_feed, base_can),
             ("CAN mutated", args.mutated, can_mutated, can_feed, base_can)]
-    trials = forged = 0
+    trials = forged = can_trials = can_forged = 0
     for name, n, make, feed, base in sets:
         t = run_set(n, make, feed, rng)
         per = t.seconds / max(1, n)
-        print(f"{name:16s} {n:8d} {t.exceptions:10d} {t.trials if 'serial' in name else '-':>10} {t.forged:7d} "
+        print(f"{name:16s} {n:8d} {t.exceptions:10d} {t.trials:>10} {t.forged:7d} "
               f"{t.believed:8d} {t.lost_good:9d} {t.seconds:7.2f} {per * 1e6:8.2f} {per / (base / n_base):7.1f}")
         if t.first_error:
             print(f"  first exception: {t.first_error}")
         if "serial" in name:
             trials, forged = trials + t.trials, forged + t.forged
+        else:
+            can_trials, can_forged = can_trials + t.trials, can_forged + t.forged
     print(f"serial: {forged} corrupted frames accepted in {trials} CRC trials = {forged / max(1, trials):.2e} per "
           f"trial; CRC-32 expects {trials * 2.0 ** -32:.2e} ({2.0 ** -32:.1e} per trial), "
           f"CRC-16 would have let ~{trials * 2.0 ** -16:.1f} through ({2.0 ** -16:.1e} per trial)")
+    print(f"CAN: {can_forged} corrupted frames accepted in {can_trials} check trials = "
+          f"{can_forged / max(1, can_trials):.2e} per trial; the 18-bit check expects {can_trials * 2.0 ** -18:.2e} "
+          f"({2.0 ** -18:.1e} per trial), on top of the bus's CRC-15 (a serial-to-CAN bridge has none)")
     if args.walks:
         for believable, label in ((False, "seq changes outside the window (the property)"),
-                                  (True, "believable seq changes (known weakness)")):
+                                  (True, "believable seq changes (a lie the rules see through only later)")):
             t0 = time.perf_counter()
             found = check_walks(args.walks, believable_seq=believable, stop_at_first=False)
             dt = time.perf_counter() - t0

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Optional
 
 import pytest
 
@@ -33,7 +33,6 @@ from harness import socat_pty_pair
 from test_controller_node import TIMEOUT, Watch, start_controller, start_emulator, status_values
 from test_hil_walk import sim_node_reason
 
-INITIAL_STANCE = 1  # LEG_PAIR_OUTER: the simulator's initial_stance below
 FOOT_SWITCH = {0: 1, 1: 3}  # leg pair -> SwitchEvent.SWITCH_*_FOOT
 EMULATOR = "kw_board_emulator"
 KNEE_BUCKLED = "knee buckled"
@@ -98,9 +97,10 @@ def _ns(stamp) -> int:
 
 
 def invariant_violations(heels: list[tuple[int, int]], clutches: list[tuple[int, tuple[bool, bool]]],
-                         initial_stance: int) -> list[str]:
+                         initial_stance: Optional[int]) -> list[str]:
     """Replay heel strikes and applied clutch states in time order (an independent model of who
-    stands): every instant at which the pair that landed last had its clutch released."""
+    stands): every instant at which the pair that landed last had its clutch released. With
+    ``initial_stance`` None, the check starts at the first heel strike."""
     timeline = sorted([(t, "heel", pair) for t, pair in heels] + [(t, "clutch", c) for t, c in clutches],
                       key=lambda e: e[0])
     stands, engaged, bad = initial_stance, None, []
@@ -109,7 +109,7 @@ def invariant_violations(heels: list[tuple[int, int]], clutches: list[tuple[int,
             stands = value
         else:
             engaged = value
-        if engaged is not None and not engaged[stands]:
+        if engaged is not None and stands is not None and not engaged[stands]:
             context = ", ".join(f"{(t2 - t) / 1e6:+.1f} ms {kind2} {value2}" for t2, kind2, value2 in timeline[max(0, k - 4):k + 3])
             bad.append(f"t={t} ns: pair {stands} landed last, clutches {engaged} ({kind}); around it: {context}")
     return bad
@@ -248,7 +248,9 @@ def test_faults_never_release_a_stance_clutch(wire, processes, ros_client, tmp_p
     ros_client.spin_for(0.2)
     heels = streams.heel_strikes_on_host_clock()
     assert len(heels) > len(FAULTS)
-    bad = invariant_violations(heels, streams.clutches, INITIAL_STANCE)
+    # From the first heel strike this client saw: a new subscription may match the simulator's
+    # publishers a few seconds late here (slow discovery), and the first landings are then unseen.
+    bad = invariant_violations(heels, streams.clutches, None)
     assert not bad, (f"{len(bad)} instants with the standing pair's clutch released: {bad[:5]}\n"
                      f"faults from (host ns): {phases}\n{counted}")
     assert not [f for f in streams.falls if KNEE_BUCKLED in f], streams.falls

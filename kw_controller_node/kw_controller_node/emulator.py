@@ -304,7 +304,7 @@ class CanLink(EmulatorLink):
         else:
             arb, data = can_frames.encode(frame.msg, self.base_id)
             out = can.Message(arbitration_id=arb, data=data[:max(0, len(data) - frame.truncate)],
-                              is_extended_id=False)
+                              is_extended_id=True)
         with self._lock:
             bus = self._live_bus()
             if bus is None:

@@ -11,7 +11,7 @@ import pytest
 from kw_controller_node.boards.events import AckReceived, BoardFault, SwitchReceived
 from kw_controller_node.emulator import FaultInjection, SerialPtyLink
 from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmState
-from kw_controller_node.protocol import serial_frames
+from kw_controller_node.protocol import can_frames, serial_frames
 from kw_controller_node.protocol.messages import SwitchEvent
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
@@ -116,15 +116,19 @@ def test_can_foreign_malformed_and_error_frames_are_skipped(tmp_path) -> None:
     try:
         assert r.adapter.wait_link(TIMEOUT)
         link = r.emulator.link
+        def ours(data: bytes) -> can.Message:  # a frame with our id and a good check, and ``data``
+            return can.Message(arbitration_id=0x100 << 18 | can_frames.check(0x100, data), data=data)
+
         link.send_raw(can.Message(arbitration_id=0x7FF, data=b"\x00" * 8, is_extended_id=False))  # foreign
-        link.send_raw(can.Message(arbitration_id=0x100, data=b"\x00" * 3, is_extended_id=False))  # short
-        link.send_raw(can.Message(arbitration_id=0x100, data=b"\x10\x00" + b"\x00" * 6, is_extended_id=False))
+        link.send_raw(ours(b"\x00" * 3))  # short
+        link.send_raw(ours(b"\x10\x00" + b"\x00" * 6))  # reserved bits set
+        link.send_raw(can.Message(arbitration_id=0x100 << 18, data=b"\x00" * 8))  # the check does not match
         link.send_raw(can.Message(arbitration_id=0x100, is_error_frame=True, is_extended_id=False))
         link.send_raw(can.Message(arbitration_id=0x12345, data=b"", is_extended_id=True))
         ev = r.emulator.switch(Switch.INNER_FOOT, True)
         assert r.next_event(SwitchReceived).event == ev
         d = r.adapter.decoder.stats
-        assert (d.foreign, d.bad_length, d.bad_payload, d.error_frames) == (2, 1, 1, 1)
+        assert (d.foreign, d.bad_length, d.bad_payload, d.bad_check, d.error_frames) == (2, 1, 1, 1, 1)
     finally:
         r.adapter.close()
         r.emulator.stop()

@@ -41,6 +41,11 @@ def test_crc_check_value() -> None:
     assert serial_frames.crc32(b"123456789") == 0xCBF43926 == crc32_bitwise(b"123456789")
 
 
+def can_id(standard: int, data: bytes) -> int:
+    """The extended id of a frame: the 11-bit id, then 18 bits of the independent CRC-32 of id (LE) and data."""
+    return standard << 18 | crc32_bitwise(struct.pack("<H", standard) + data) & 0x3FFFF
+
+
 def framed(body: bytes) -> bytes:
     """A serial frame around ``body`` (version, kind, len, payload), with the independent CRC."""
     return bytes([0xA5]) + body + struct.pack("<I", crc32_bitwise(body))
@@ -63,16 +68,41 @@ def test_board_heartbeat_byte_layout() -> None:
     # status: safe 0x01 | clutches (inner) << 1 | version 2 << 4
     payload = bytes([0x23, 9, 0x02, 0x01, 0x44, 0x33, 0x22, 0x11])
     assert serial_frames.encode(hb) == framed(bytes([2, 0x08, 8]) + payload)
-    assert can_frames.encode(hb) == (0x108, payload)
+    assert can_frames.encode(hb) == (can_id(0x108, payload), payload)
 
 
 def test_can_layout() -> None:
+    data = bytes([1, 3, 0x02, 0x01, 0x44, 0x33, 0x22, 0x11])
     assert can_frames.encode(SwitchEvent(Switch.INNER_FOOT, False, 0x11223344, 0x0102, boot=3)) == (
-        0x100, bytes([1, 3, 0x02, 0x01, 0x44, 0x33, 0x22, 0x11]))
-    assert can_frames.encode(ClutchCommandMsg(ClutchCommand(True, False), 5), 0x200) == (
-        0x201, bytes([0x01, 5, 0, 0, 0]))
+        can_id(0x100, data), data)
+    data = bytes([0x01, 5, 0, 0, 0])
+    assert can_frames.encode(ClutchCommandMsg(ClutchCommand(True, False), 5), 0x200) == (can_id(0x201, data), data)
+    data = bytes([0x04, 0x03, 3, 7, 0x0D, 0x0C, 0x0B, 0x0A])
     assert can_frames.encode(ClutchAck(0x0304, ClutchCommand(True, True), 0x0A0B0C0D, boot=7)) == (
-        0x102, bytes([0x04, 0x03, 3, 7, 0x0D, 0x0C, 0x0B, 0x0A]))
+        can_id(0x102, data), data)
+    # Arbitration: the kind's order survives in the extended ids.
+    ids = [can_frames.encode(m)[0] for m in (SwitchEvent(Switch.INNER_FOOT, True, 0, 0),
+                                             ClutchCommandMsg(ClutchCommand(True, True), 0),
+                                             BoardHeartbeat(0, 0, 0, ClutchCommand(True, True)))]
+    assert ids == sorted(ids)
+
+
+@settings(max_examples=300, deadline=None)
+@given(msg=messages, bit=st.integers(0, 8 * 8 + 29 - 1))
+def test_can_end_to_end_check_catches_any_single_bit(msg, bit: int) -> None:
+    # What a serial-to-CAN bridge, a transceiver or a driver may do, past the bus's own CRC.
+    arb, data = can_frames.encode(msg)
+    if bit < 29:
+        arb ^= 1 << bit
+    else:
+        bit -= 29
+        if bit // 8 >= len(data):
+            return
+        data = bytearray(data)
+        data[bit // 8] ^= 1 << (bit % 8)
+    dec = can_frames.CanDecoder()
+    assert dec.decode(arb, bytes(data)) is None
+    assert dec.stats.bad_check + dec.stats.foreign + dec.stats.bad_length == 1
 
 
 def test_serial_and_can_carry_the_same_payload() -> None:
@@ -96,7 +126,7 @@ def test_serial_round_trip_in_any_chunks(msgs: list, chunk: int) -> None:
 @given(msg=messages, base=st.integers(0, 0x7F).map(lambda b: b << 4))
 def test_can_round_trip(msg, base: int) -> None:
     arb, data = can_frames.encode(msg, base)
-    assert arb < 0x800 and len(data) <= 8
+    assert arb < 1 << 29 and len(data) <= 8
     dec = can_frames.CanDecoder(base)
     assert dec.decode(arb, data) == msg and dec.stats.frames == 1
 
@@ -190,8 +220,10 @@ def test_out_of_range_fields_are_refused_with_the_field_name() -> None:
     assert dec.feed(framed(bytes([1, 0x00, 8, 0x01, 0, 0, 0, 0, 0, 0, 0]))) == []
     assert dec.stats.bad_header == 1
     cdec = can_frames.CanDecoder()
-    assert cdec.decode(0x100, bytes(7)) is None and cdec.stats.bad_length == 1
-    assert cdec.decode(0x100, bytes([0x10, 3, 0, 0, 0, 0, 0, 0])) is None and "switch" in cdec.last_error
+    assert cdec.decode(can_id(0x100, bytes(7)), bytes(7)) is None and cdec.stats.bad_length == 1
+    bad = bytes([0x10, 3, 0, 0, 0, 0, 0, 0])
+    assert cdec.decode(can_id(0x100, bad), bad) is None and "switch" in cdec.last_error
+    assert cdec.decode(0x100, bad, is_extended_id=False) is None and cdec.stats.foreign == 1  # a version 1 id
     with pytest.raises(FrameError, match="base_id"):
         can_frames.CanDecoder(0x105)
 

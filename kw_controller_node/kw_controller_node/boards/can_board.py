@@ -146,6 +146,6 @@ class CanBoard(BoardAdapter):
             raise LinkDown("the bus is closed")
         arb, data = can_frames.encode(msg, self.base_id)
         try:
-            bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False), timeout=0.2)
+            bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=True), timeout=0.2)
         except (can.CanError, OSError, ValueError) as exc:
             raise LinkDown(f"send on {self.interface!r}: {exc}") from exc
