@@ -11,6 +11,7 @@ into the simulation, so a walk of 30 steps is 120 round trips without a miss.
 from __future__ import annotations
 
 import importlib.util
+import time
 
 import pytest
 
@@ -89,12 +90,21 @@ def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> Non
     emulator.stop_and_check()
 
 
+def stamp_ns(stamp) -> int:
+    """A header stamp in ns."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros_client, tmp_path) -> None:
     """The controller dies mid-walk and a new one starts: it is disarmed (both clutches engaged,
     the walker goes on as a compass gait, scuffs ignored); armed, it releases no clutch before the
     next heel strike, and then walks the kneed gait again."""
     if sim_node_reason():
         pytest.skip(sim_node_reason())
+    from kw_msgs.msg import SwitchEvent
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    FEET = (SwitchEvent.SWITCH_INNER_FOOT, SwitchEvent.SWITCH_OUTER_FOOT)
     gait = Gait(ros_client, scuff_is_fall=False)  # the disarmed compass steps scuff (ignored here)
     watch = Watch(ros_client)
     emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
@@ -115,14 +125,26 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     assert all(c == SAFE for c in disarmed), disarmed
     assert watch.clutches() == SAFE
 
-    n_states, heel_at_arm = len(watch.clutch_states), gait.heel_strikes
+    # On one clock (the host's): foot switches as the simulator publishes them, clutch states as the
+    # board applies them (both stamped so); the first landing after the arm call, and what came before.
+    landings: list[int] = []
+    ros_client.node.create_subscription(
+        SwitchEvent, "/board/switches",
+        lambda m: landings.append(stamp_ns(m.header.stamp)) if m.closed and m.switch_id in FEET else None,
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    ros_client.spin_for(1.0)  # the subscription matched
+    armed_at = time.time_ns()
     assert watch.call("arm").success
-    ros_client.spin_until(lambda: gait.heel_strikes > heel_at_arm, 30.0, "a heel strike after arming")
-    before_landing = [tuple(bool(x) for x in cs.engaged) for cs in watch.clutch_states[n_states:]]
+    ros_client.spin_until(lambda: any(t > armed_at for t in landings), 30.0, "a landing after arming")
+    ros_client.spin_for(0.5)
+    landed_at = min(t for t in landings if t > armed_at)
+    before_landing = [tuple(bool(x) for x in cs.engaged) for cs in watch.clutch_states
+                      if armed_at <= stamp_ns(cs.header.stamp) < landed_at]
     assert all(c == SAFE for c in before_landing), f"released before a landing: {before_landing}"
+    n_states = len(watch.clutch_states)
     ros_client.spin_until(lambda: watch.state.steps >= 4, 30.0, "the kneed gait again under the new controller")
     assert not gait.falls, gait.falls
-    assert any(tuple(bool(x) for x in cs.engaged) != SAFE for cs in watch.clutch_states[n_states:])
+    assert any(tuple(bool(x) for x in cs.engaged) != SAFE for cs in watch.clutch_states[n_states - 1:])
     second.stop_and_check()
     sim.stop_and_check()
     emulator.stop_and_check()

@@ -51,6 +51,10 @@ FAST_CHUNK = 0.05
 # After a stall of the machine, the node catches up at most this much simulation time per
 # callback (s), so that one stall does not turn into one huge burst; the rest of the lag is dropped.
 MAX_CATCH_UP = 0.25
+# In clutch mode the robot, set down on its stance foot, is held this long at most (wall s) for the
+# board to answer the landing: an armed controller releases the swing pair within milliseconds, so
+# the first swing starts free, as the model's does; a disarmed one never answers.
+SET_DOWN_HOLD = 0.5
 # With clutch knees the loop through the board must stay closed: the walker never runs more than
 # this far (s of simulation time) past the last moment a clutch command could have arrived, even
 # if the machine stalled (the walk then runs slower than real time for a moment; measured: the
@@ -174,6 +178,7 @@ class SimNode(Node):
 
         self.switch_sequence = 0
         self._clutch_known = False
+        self._held_until: Optional[float] = None  # set down in clutch mode, held until then (monotonic s)
         # In clutch mode the robot is held until the board has said which clutches are engaged.
         self.clock = _Clock(paused=self.config.knee_mode == "clutch")
         if self.clock.paused:
@@ -263,6 +268,8 @@ class SimNode(Node):
         if self._stepping is not None:
             self._step_on()
             return
+        if self._held_until is not None and time.monotonic() >= self._held_until:
+            self._let_go(f"no answer to the set-down within {SET_DOWN_HOLD:g} s")
         if self.clock.paused:
             return
         factor = self._value("real_time_factor")
@@ -511,13 +518,23 @@ class SimNode(Node):
     def _on_clutch_state(self, msg: ClutchState) -> None:
         for pair in (LegPair.INNER, LegPair.OUTER):
             self.walker.set_clutch(pair, bool(msg.engaged[int(pair)]))
-        if not self._clutch_known:
+        if self._held_until is not None:  # the board answered the set-down: let go
+            self._let_go(f"clutches {list(msg.engaged)} after the set-down")
+        elif not self._clutch_known:
             self._clutch_known = True
             if self.config.knee_mode == "clutch" and self.clock.paused:
-                self.get_logger().info(f"clutches {list(msg.engaged)}: walking")
-                self.clock.paused = False
-                self.clock.rebase(self.walker.time)
+                # Set the robot down on its stance foot, and hold it until the board answers (an
+                # armed controller releases the swing pair) or SET_DOWN_HOLD has passed (disarmed).
                 self._set_down()
+                self._held_until = time.monotonic() + SET_DOWN_HOLD
+                self.get_logger().info(f"clutches {list(msg.engaged)}: set down, held until the board answers")
+
+    def _let_go(self, why: str) -> None:
+        """Stop holding the set-down robot: it walks from here."""
+        self._held_until = None
+        self.get_logger().info(f"{why}: walking")
+        self.clock.paused = False
+        self.clock.rebase(self.walker.time)
 
     def _set_down(self) -> None:
         """The robot is set down on its stance foot: that foot's switch closes (in clutch mode).

@@ -18,9 +18,10 @@ Rules (``docs/board-protocol.md``, "Acceptance"):
   restart without a new boot id, or a record from a forged frame): a restart from them. An event or ack with another boot id is ``WRONG_BOOT``: only a heartbeat states
   a restart.
 * Heartbeats move the timeline forward only: an uptime not newer than the last (a copy included:
-  it keeps no link alive) is ``STALE_HEARTBEAT``; one that moved on by more than the host's own
-  clock since the last believed heartbeat, plus ``future_tolerance_us``, is ``FUTURE_HEARTBEAT``
-  (a heartbeat that arrived late makes the next one look no further ahead than it is).
+  it keeps no link alive) is ``STALE_HEARTBEAT``; one ahead by more than ``future_tolerance_us``
+  both of the host's own clock since the last believed heartbeat and of the board's present (the
+  mapping below) is ``FUTURE_HEARTBEAT`` (either measure alone is fooled: the first by a late
+  heartbeat before it, the second by a late first heartbeat of the boot).
 * Switch events are numbered modulo 2^16 (serial-number arithmetic, RFC 1982). With ``expected``
   the next number: an event numbered before ``expected``
   is a ``DUPLICATE`` if that number was believed, else it is ``OUT_OF_ORDER`` (it comes after a
@@ -202,9 +203,11 @@ class BoardSync:
             if step_ms == 0:  # a copy of the last one (a replay, or a bridge repeating it): no news of the board
                 return self._reject(Rejection.STALE_HEARTBEAT, f"boot {hb.boot} uptime {hb.uptime_ms} ms again")
             stale = step_ms < 0
-            if stale or step_ms * 1000 > (host_ns - known.hb_host_ns) // 1000 + self.future_tolerance_us:
+            ahead_us = min(step_ms * 1000 - (host_ns - known.hb_host_ns) // 1000,
+                           (known.uptime_ms + step_ms) * 1000 - self._present(known, host_ns))
+            if stale or ahead_us > self.future_tolerance_us:
                 self._contradicted[hb.boot] = self._contradicted.get(hb.boot, 0) + 1
-                off = f"{-step_ms} ms old" if stale else f"{step_ms} ms ahead"
+                off = f"{-step_ms} ms old" if stale else f"{ahead_us / 1000:.1f} ms ahead of time"
                 if self._contradicted[hb.boot] < self.restale_count:
                     return self._reject(Rejection.STALE_HEARTBEAT if stale else Rejection.FUTURE_HEARTBEAT,
                                         f"boot {hb.boot} uptime {hb.uptime_ms} ms is {off}")
