@@ -220,8 +220,11 @@ class BoardAdapter(ABC):
             self.send_clutch_command(self._last_command)
 
     def _fault(self, kind: FaultKind, detail: str) -> None:
+        self._raise(BoardFault(kind, detail, time.monotonic_ns()))
+
+    def _raise(self, fault: BoardFault) -> None:
         self.stats.faults += 1
-        self.listener(BoardFault(kind, detail, time.monotonic_ns()))
+        self.listener(fault)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -291,8 +294,7 @@ class BoardAdapter(ABC):
                 self.stats.board_safe_state, self.stats.board_clutches = hb.safe_state, hb.clutches
                 self._set_link(True, f"board heard (boot {hb.boot})")
             elif isinstance(event, BoardFault):
-                self.stats.faults += 1
-                self.listener(event)
+                self._raise(event)
             elif isinstance(event, SwitchReceived):
                 self.stats.switch_events += 1
                 self.listener(event)
