@@ -246,9 +246,13 @@ def main() -> None:
             t0 = time.perf_counter()
             found = check_walks(args.walks, believable_seq=believable, stop_at_first=False)
             dt = time.perf_counter() - t0
-            print(f"link walks, {label}: {args.walks} walks, {len(found)} invariant violations, {dt:.1f} s "
-                  f"({dt / args.walks * 1e3:.2f} ms/walk)")
-            for problem in found[:2]:
+            # Checked along each walk: the stance clutch, and no event believed twice (safety); at its
+            # end: every frame decoded, every damage and every missing event counted (accounting).
+            safety = [p for p in found if " stands (board frame " in p or " was believed again " in p]
+            accounting = [p for p in found if p not in safety]
+            print(f"link walks, {label}: {args.walks} walks, {len(safety)} safety violations, "
+                  f"{len(accounting)} accounting mismatches, {dt:.1f} s ({dt / args.walks * 1e3:.2f} ms/walk)")
+            for problem in (safety + accounting)[:2]:
                 print(f"  e.g. {problem[:300]}")
 
 
