@@ -348,7 +348,10 @@ def run_walk(run: list[Sent], faults: list[tuple[str, int, int]], wire_name: str
                     horizon = max(horizon, origin.get(msg, u.sent.index))
                 elif isinstance(event, HeartbeatBelieved):
                     horizon = max(horizon, origin.get(msg, u.sent.index))
-            renumbered = any(isinstance(e, BoardFault) and e.kind is FaultKind.SEQUENCE_MISMATCH for e in events)
+            # A heartbeat that contradicts the numbering, or a restart (a new boot, or the board's word
+            # against the host's record of its boot): the numbering starts again from it.
+            renumbered = any(isinstance(e, BoardFault)
+                             and e.kind in (FaultKind.SEQUENCE_MISMATCH, FaultKind.BOARD_RESTART) for e in events)
             if isinstance(msg, BoardHeartbeat) and (link.sync.boot != was_synced or renumbered):
                 numbering = (msg.boot, msg.next_seq, origin.get(msg, -1), noticed(link, link_faults))
         stance = run[horizon].stance if horizon >= 0 else None
