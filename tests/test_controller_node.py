@@ -376,6 +376,8 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     ("serial", ["-p", "board:=serial", "-p", "serial_port:=/nonexistent/ttyKW9"], "serial_port '/nonexistent/ttyKW9'"),
     ("serial", ["-p", "board:=serial", "-p", "serial_port:=/dev/null"], "serial_port '/dev/null'"),
     ("can", ["-p", "board:=can", "-p", "can_interface:=no_such_interface"], "can_interface 'no_such_interface'"),
+    ("can", ["-p", "board:=can", "-p", "can_interface:=udp_multicast", "-p", "can_channel:=300.1.2.3"],
+     "can_channel '300.1.2.3'"),
 ])
 def test_an_unusable_wire_is_loud(wire, params, words, processes, ros_client) -> None:
     """A wire that cannot be opened: on the console at once and again, naming the parameter; NOT READY in

@@ -11,12 +11,14 @@ into the simulation, so a walk of 30 steps is 120 round trips without a miss.
 from __future__ import annotations
 
 import importlib.util
+import signal
 import time
 
 import pytest
 
 from test_controller_node import (
-    SAFE, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator)
+    SAFE, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator,
+    status_values)
 
 WALK_STEPS = 30
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
@@ -146,5 +148,42 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     assert not gait.falls, gait.falls
     assert any(tuple(bool(x) for x in cs.engaged) != SAFE for cs in watch.clutch_states[n_states - 1:])
     second.stop_and_check()
+    sim.stop_and_check()
+    emulator.stop_and_check()
+
+
+def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -> None:
+    """The controller process is stopped for 2 s mid-walk (SIGSTOP): its board engages both
+    clutches by itself; running again, the controller reports its own stall and the board's safe
+    state, holds both clutches engaged, and walks again from a fresh landing. The walker never
+    buckles a knee (scuffs ignored: the stalled walker is a compass gait)."""
+    if sim_node_reason():
+        pytest.skip(sim_node_reason())
+    gait = Gait(ros_client, scuff_is_fall=False)
+    watch = Watch(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
+    controller = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
+    assert watch.call("arm").success
+    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "publish_rate:=50.0",
+                          "-p", "publish_clock:=false")
+    ros_client.spin_until(lambda: gait.heel_strikes >= 4, 60.0, "4 heel strikes")
+    steps_before = watch.state.steps
+    controller.process.send_signal(signal.SIGSTOP)
+    try:
+        ros_client.spin_for(2.0)
+        assert watch.clutches() == SAFE, "the board did not take its safe state while its host was stopped"
+    finally:
+        controller.process.send_signal(signal.SIGCONT)
+
+    def faults() -> dict[str, str]:
+        st = watch.status("state machine")
+        return {} if st is None else status_values(st)
+
+    watch.until(lambda: int(faults().get("faults_host_stall", 0)) >= 1
+                and int(faults().get("faults_board_safe_state", 0)) >= 1, "the stall and the board's safe state counted")
+    watch.until(lambda: watch.state.steps >= steps_before + 3, "walking again under the controller", timeout=60.0)
+    assert not gait.falls, gait.falls
+    controller.stop_and_check()
     sim.stop_and_check()
     emulator.stop_and_check()

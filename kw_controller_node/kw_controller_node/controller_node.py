@@ -137,7 +137,7 @@ class ControllerNode(Node):
         self._inbox: Inbox[BoardEvent] = Inbox(self, self._on_board_event)
         self.adapter, self.hardware_id, self.wire_parameter = self._make_adapter()
         self.adapter.open()
-        self._write(self.fsm.command)  # kept by the adapter until the link is up
+        self._write(self.fsm.command)  # the safe state; written again when the link comes up
         self.create_timer(STATE_PERIOD, self.publish_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self.get_logger().info(f"board {self.board_kind} on {self.hardware_id}; state {self.fsm.state.name}")
@@ -237,7 +237,7 @@ class ControllerNode(Node):
             self._apply(reaction)
         elif event.up:
             self.get_logger().info(f"board link up: {event.reason}")
-            self._write(self.fsm.command)  # what the machine holds (the adapter re-sent it too)
+            self._write(self.fsm.command)  # what the machine holds (the adapter sent the safe state)
             self._apply(reaction)
         else:
             self.get_logger().error(f"board link lost: {event.reason}; clutches to the safe state")

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from kw_controller_node.boards.base import BoardAdapter
-from kw_controller_node.boards.events import BoardEvent, LinkChanged
+from kw_controller_node.boards.events import AckReceived, BoardEvent, LinkChanged
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink
@@ -33,6 +33,14 @@ class Rig:
         while True:
             ev = self.events.get(timeout=max(0.0, deadline - time.monotonic()))
             if isinstance(ev, kind):
+                return ev
+
+    def next_ack(self, seq: int, timeout: float = TIMEOUT) -> AckReceived:
+        """The acknowledgement of command ``seq`` (others, such as the safe state sent at link up, skipped)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            ev = self.next_event(AckReceived, max(0.0, deadline - time.monotonic()))
+            if ev.ack.acked_seq == seq:
                 return ev
 
     def next_link(self, up: bool, timeout: float = TIMEOUT) -> LinkChanged:

@@ -8,7 +8,7 @@ import time
 import can
 import pytest
 
-from kw_controller_node.boards.events import AckReceived, BoardFault, SwitchReceived
+from kw_controller_node.boards.events import BoardFault, SwitchReceived
 from kw_controller_node.emulator import FaultInjection, SerialPtyLink
 from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmState
 from kw_controller_node.protocol import can_frames, serial_frames
@@ -25,8 +25,8 @@ def test_switch_events_and_commands_round_trip(rig: Rig) -> None:
     # The board clock mapped onto the host clock is no later than the reception.
     assert all(g.board_host_ns <= g.host_ns for g in got)
     seq = rig.adapter.send_clutch_command(ClutchCommand(False, True), cause=got[0])
-    ack = rig.next_event(AckReceived)
-    assert ack.ack.acked_seq == seq and ack.ack.clutches == ClutchCommand(False, True)
+    ack = rig.next_ack(seq)
+    assert ack.ack.clutches == ClutchCommand(False, True)
     assert ack.rtt_s is not None and 0 < ack.rtt_s < TIMEOUT
     assert rig.emulator.clutches == ClutchCommand(False, True)
     assert rig.clutches[-1] == ClutchCommand(False, True)
@@ -154,7 +154,7 @@ def test_serial_port_removed_and_restored(tmp_path) -> None:
         link.replug()
         r.next_link(True)
         assert r.adapter.stats.connects == 2
-        # The adapter re-sends the command the controller holds.
+        # At link up the adapter sends the safe state (never an older command).
         assert r.wait(lambda: r.emulator.clutches == SAFE_CLUTCHES)
         ev = r.emulator.switch(Switch.OUTER_KNEE, True)
         assert r.next_event(SwitchReceived).event == ev

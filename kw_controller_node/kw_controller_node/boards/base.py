@@ -18,8 +18,9 @@ Supervision (``docs/board-protocol.md``, "Link supervision"):
   differ from the command (``CLUTCH_MISMATCH``: an ack at once, a heartbeat ``clutch_timeout``
   after the command), and the adapter's own loop running later than ``heartbeat_timeout``
   (``HOST_STALL``: the board has gone safe meanwhile);
-* when the link comes up again the adapter re-sends the last clutch command it was given, so
-  the board ends up in whatever the controller holds;
+* when the link comes up the adapter sends the safe state (both clutches engaged) at once, never
+  an older command: what the board did meanwhile is not known; the controller then writes what its
+  state machine holds (after a loss: both engaged, syncing);
 * the board on its side engages both clutches when the host's heartbeat stops for its
   ``host_timeout`` (50 ms), and says so in its heartbeat, so a dead host or cable is safe as well.
 """
@@ -38,7 +39,7 @@ from kw_controller_node.boards.link import BoardLink, HeartbeatBelieved
 from kw_controller_node.fsm import FaultKind
 from kw_controller_node.protocol.acceptance import BoardSync, SyncCounters
 from kw_controller_node.protocol.messages import BOARD_MESSAGES, U16, U32, ClutchCommandMsg, HostHeartbeat, Message
-from kw_controller_node.signals import ClutchCommand
+from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand
 
 
 @dataclass
@@ -109,7 +110,6 @@ class BoardAdapter(ABC):
         self._last_hb = 0.0
         self._cmd_seq = 0
         self._hb_seq = 0
-        self._last_command: Optional[ClutchCommand] = None
         self._last_sent: Optional[tuple[int, ClutchCommand, int]] = None  # seq, command, monotonic_ns written
         self._mismatch_reported: Optional[int] = None  # seq of the command a mismatch was raised for
         self._sent: "collections.OrderedDict[int, tuple[int, ClutchCommand]]" = collections.OrderedDict()
@@ -136,11 +136,6 @@ class BoardAdapter(ABC):
     def link_up(self) -> bool:
         """True while the board is heard (see the module docstring)."""
         return self._link_up
-
-    @property
-    def last_command(self) -> Optional[ClutchCommand]:
-        """The last clutch command given to :meth:`send_clutch_command` (re-sent on reconnect)."""
-        return self._last_command
 
     @property
     def sync_counters(self) -> SyncCounters:
@@ -181,9 +176,8 @@ class BoardAdapter(ABC):
 
         ``cause`` is the switch event that led to it: its seq goes into the frame and the latency
         from the event's board time to this write is recorded in ``stats.latencies_s``. Returns
-        None when the link is down (the command is kept and sent when it comes back).
+        None when the link is down (nothing is kept: at link up the adapter sends the safe state).
         """
-        self._last_command = command
         if not self._connected:
             return None
         with self._write_lock:
@@ -216,8 +210,8 @@ class BoardAdapter(ABC):
         if not up:
             self.stats.link_losses += 1
         self.listener(LinkChanged(up, reason, time.monotonic_ns()))
-        if up and self._last_command is not None:
-            self.send_clutch_command(self._last_command)
+        if up:  # never an older command: the walker may have landed meanwhile
+            self.send_clutch_command(SAFE_CLUTCHES)
 
     def _fault(self, kind: FaultKind, detail: str) -> None:
         self._raise(BoardFault(kind, detail, time.monotonic_ns()))

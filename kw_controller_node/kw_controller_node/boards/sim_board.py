@@ -7,7 +7,7 @@ that applies each command at once. Its callbacks run on the node's executor thre
 listener is called there too.
 
 It offers the public surface of :class:`kw_controller_node.boards.base.BoardAdapter`
-(``open``, ``close``, ``link_up``, ``last_command``, ``stats``, ``send_clutch_command``):
+(``open``, ``close``, ``link_up``, ``stats``, ``sync_counters``, ``send_clutch_command``):
 
 * The link is up while ``/board/switches`` has a publisher (the simulator runs), checked every
   ``watch_period`` seconds and on every event; it goes down when the last publisher leaves.
@@ -76,7 +76,6 @@ class SimBoard:
         self.watch_period = watch_period
         self.stats = AdapterStats()
         self._link_up = False
-        self._last_command: Optional[ClutchCommand] = None
         self._cmd_seq = 0
         self.sync_counters = SyncCounters()
         self._expected: Optional[int] = None  # the next switch-event number
@@ -87,11 +86,6 @@ class SimBoard:
     def link_up(self) -> bool:
         """True while the switch topic has a publisher."""
         return self._link_up
-
-    @property
-    def last_command(self) -> Optional[ClutchCommand]:
-        """The last command given to :meth:`send_clutch_command`."""
-        return self._last_command
 
     def open(self) -> None:
         """Make the subscription, the publisher and the watch timer."""
@@ -163,7 +157,6 @@ class SimBoard:
         The state is published even while no simulator is there (it is transient local, a
         simulator that starts later gets it). ``cause``: see ``BoardAdapter.send_clutch_command``.
         """
-        self._last_command = command
         if self._pub is None:
             return None
         self._cmd_seq = (self._cmd_seq + 1) & U32_SEQ
