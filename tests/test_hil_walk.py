@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.util
 import signal
 import time
+from dataclasses import dataclass
 
 import pytest
 
@@ -97,6 +98,33 @@ def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+@dataclass
+class ArmedWalk:
+    """A walk under an armed controller, serial wire, scuffs ignored (see :func:`armed_walk`)."""
+
+    gait: Gait
+    watch: Watch
+    emulator: object
+    controller: object
+    sim: object
+    reach: list
+
+
+def armed_walk(processes, ros_client, tmp_path, steps: int = 4) -> ArmedWalk:
+    """Emulator and controller up, the controller armed, then the simulator (clutch knees, scuffs
+    ignored: a compass step while the clutches are both engaged is not a fall), ``steps`` walked."""
+    gait = Gait(ros_client, scuff_is_fall=False)
+    watch = Watch(ros_client)
+    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
+    controller = start_controller(processes, *reach)
+    watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
+    assert watch.call("arm").success
+    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "publish_rate:=50.0",
+                          "-p", "publish_clock:=false")
+    ros_client.spin_until(lambda: gait.heel_strikes >= steps, 60.0, f"{steps} heel strikes")
+    return ArmedWalk(gait, watch, emulator, controller, sim, reach)
+
+
 def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros_client, tmp_path) -> None:
     """The controller dies mid-walk and a new one starts: it is disarmed (both clutches engaged,
     the walker goes on as a compass gait, scuffs ignored); armed, it releases no clutch before the
@@ -107,18 +135,11 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     FEET = (SwitchEvent.SWITCH_INNER_FOOT, SwitchEvent.SWITCH_OUTER_FOOT)
-    gait = Gait(ros_client, scuff_is_fall=False)  # the disarmed compass steps scuff (ignored here)
-    watch = Watch(ros_client)
-    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
-    first = start_controller(processes, *reach)
-    watch.until(lambda: watch.state is not None and watch.state.link_up, "the first controller's link up")
-    assert watch.call("arm").success
-    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "publish_rate:=50.0",
-                          "-p", "publish_clock:=false")
-    ros_client.spin_until(lambda: gait.heel_strikes >= 4, 60.0, "4 heel strikes with the first controller")
+    walk = armed_walk(processes, ros_client, tmp_path)
+    gait, watch, emulator, sim = walk.gait, walk.watch, walk.emulator, walk.sim
 
-    first.stop_and_check()
-    second = start_controller(processes, *reach)
+    walk.controller.stop_and_check()
+    second = start_controller(processes, *walk.reach)
     watch.until(lambda: watch.state is not None and watch.state.link_up and not watch.state.armed,
                 "the new controller up, disarmed")
     n_states, heel_before = len(watch.clutch_states), gait.heel_strikes
@@ -159,15 +180,8 @@ def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -
     buckles a knee (scuffs ignored: the stalled walker is a compass gait)."""
     if sim_node_reason():
         pytest.skip(sim_node_reason())
-    gait = Gait(ros_client, scuff_is_fall=False)
-    watch = Watch(ros_client)
-    emulator, reach = start_emulator(processes, "emulator", "serial", tmp_path)
-    controller = start_controller(processes, *reach)
-    watch.until(lambda: watch.state is not None and watch.state.link_up, "the controller's link up")
-    assert watch.call("arm").success
-    sim = processes.start("sim", "kw_sim_node", "--ros-args", "-p", "knee_mode:=clutch", "-p", "publish_rate:=50.0",
-                          "-p", "publish_clock:=false")
-    ros_client.spin_until(lambda: gait.heel_strikes >= 4, 60.0, "4 heel strikes")
+    walk = armed_walk(processes, ros_client, tmp_path)
+    gait, watch, emulator, controller, sim = walk.gait, walk.watch, walk.emulator, walk.controller, walk.sim
     steps_before = watch.state.steps
     controller.process.send_signal(signal.SIGSTOP)
     try:
