@@ -18,9 +18,10 @@ The node starts disarmed; ``/controller/arm`` takes effect at the next heel stri
 
 The serial and CAN adapters call back on their worker thread; the events go through an
 :class:`~kw_sim_node.node_support.Inbox` to the executor thread, where the state machine
-runs and the command is written. A :class:`~kw_controller_node.boards.base.BoardFault` is
-answered with ``ClutchFsm.doubt()`` and a lost link with ``ClutchFsm.link_lost()`` (both clutches
-engaged); the adapter writes that command as soon as the link is back.
+runs and the command is written (:func:`kw_controller_node.boards.link.react`). A
+:class:`~kw_controller_node.boards.events.BoardFault` is answered with ``ClutchFsm.doubt()`` and a
+lost link with ``ClutchFsm.link_lost()`` (both clutches engaged); when the link is back the adapter
+sends the safe state and the node writes what its machine holds.
 
 A wire that cannot be opened, or a board that is not heard, is on the console at once and every
 ``WIRE_REPORT_PERIOD`` seconds after, naming the parameter, and ``/diagnostics`` says NOT READY;
@@ -181,8 +182,8 @@ class ControllerNode(Node):
             time.sleep(0.01)
         if stats.connects == 0:
             problem = self._wire_problem()
-            if exit_on_error:
-                raise OSError(f"NOT READY: {problem}")
+            if exit_on_error:  # no retrying: the node exits
+                raise OSError(f"NOT READY: {problem.removesuffix('; retrying')}")
             self.get_logger().error(f"NOT READY: {problem}")
 
     def _report_wire(self) -> None:
