@@ -15,7 +15,7 @@ from typing import Iterator, Optional
 
 import pytest
 
-from harness import ProcessGroup, _mapped_shm_bases, _SHM_BASE, fastdds_shm_files, wait_until
+from harness import ProcessGroup, _SHM_BASE, fastdds_shm_files, remove_shm_files, wait_until
 from kw_msgs.msg import ControllerState
 
 INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
@@ -195,15 +195,10 @@ def kill(proc) -> set[str]:
 
 
 def remove_left_by(names: set[str]) -> None:
-    """Remove the Fast DDS files of ``names`` (a killed process's) that no live process maps any more."""
-    still = _mapped_shm_bases()
-    for name in fastdds_shm_files():
-        base = _SHM_BASE.match(name).group(1)
-        if (base in names or name in names) and base not in still:
-            try:
-                os.unlink(f"/dev/shm/{name}")
-            except FileNotFoundError:
-                pass
+    """Remove the Fast DDS files of ``names`` (a killed process's: its creator is dead, so they are
+    garbage; by the time this runs, every other process of the test has gone too)."""
+    remove_shm_files(name for name in fastdds_shm_files()
+                     if name in names or _SHM_BASE.match(name).group(1) in names)
 
 
 @pytest.fixture
