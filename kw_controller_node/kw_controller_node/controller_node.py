@@ -343,7 +343,7 @@ class ControllerNode(Node):
         problem = self._wire_problem()
         link = status("board link", DiagnosticStatus.OK if problem is None else DiagnosticStatus.ERROR,
                       "link up" if problem is None else f"NOT READY: {problem}",
-                      board=self.board_kind, link_up=self.adapter.link_up, connects=stats.connects,
+                      board=self.board_kind, link_up=problem is None, connects=stats.connects,
                       connect_failures=stats.connect_failures,
                       link_losses=stats.link_losses, frames_rx=stats.frames_rx, frames_tx=stats.frames_tx,
                       bad_frames=stats.bad_frames, frames_believed=sync.accepted, events_lost=sync.events_lost,
