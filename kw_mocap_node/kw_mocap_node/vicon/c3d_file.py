@@ -1,0 +1,408 @@
+"""C3D files in the structures of the Vicon CSV reader (:mod:`kw_mocap_node.vicon.reader`).
+
+A C3D file holds 3D points and analog channels frame by frame; the ``c3d`` library (PyPI)
+decodes the header, the parameter groups and the data blocks (Intel, DEC and MIPS, integer or
+float storage). :func:`read_c3d` turns them into a :class:`~kw_mocap_node.vicon.reader.ViconFile`
+whose sections are those of a Nexus CSV export of the same trial:
+
+- ``Trajectories``: the points of ``POINT:LABELS`` (``Subject:Marker`` as Nexus writes them),
+  components X, Y, Z, converted to m from ``POINT:UNITS``; a point whose residual is negative
+  (how C3D marks a missing point) is a gap (NaN).
+- ``Model Outputs``: the points that ``POINT:ANGLES``, ``FORCES``, ``MOMENTS``, ``POWERS`` or
+  ``SCALARS`` list (Nexus puts its model outputs there), in the units of ``POINT:ANGLE_UNITS``,
+  ``FORCE_UNITS``, ... .
+- ``Devices``: the analog channels of ``ANALOG:LABELS``, one channel each (its one component
+  named by the label), ``(raw - OFFSET) * SCALE * GEN_SCALE`` as the C3D specification says,
+  converted to SI from ``ANALOG:UNITS``, with ``ANALOG:RATE / POINT:RATE`` sub frames per frame.
+
+Frame numbers start at ``TRIAL:ACTUAL_START_FIELD`` (or the header's first frame), so that
+``Section.time`` is that of the CSV export (0 at Vicon frame 1). Units go through the CSV
+reader's unit table. Anything that cannot be read is a :class:`ViconFormatError` naming the
+file and the problem. :func:`write_c3d` writes markers and analog channels with the library's
+``Writer``.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import itertools
+import os
+import struct
+import warnings
+from typing import Callable, Iterator
+
+import c3d
+import numpy as np
+
+from kw_mocap_node.vicon.reader import _UNITS, Channel, Section, ViconFile, ViconFormatError
+
+XYZ: tuple[str, ...] = ("X", "Y", "Z")
+
+# The POINT parameters that list Nexus's model outputs, and the parameter with their unit.
+_MODEL_OUTPUT_TYPES: tuple[tuple[str, str], ...] = (
+    ("ANGLES", "ANGLE_UNITS"),
+    ("FORCES", "FORCE_UNITS"),
+    ("MOMENTS", "MOMENT_UNITS"),
+    ("POWERS", "POWER_UNITS"),
+    ("SCALARS", "SCALAR_UNITS"),
+)
+
+_HEADER_BYTES = 512
+_MAGIC = 0x50
+_PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
+
+# Library warnings that say nothing the sections do not show (no analogs, no descriptions).
+_BENIGN_WARNINGS: tuple[str, ...] = (
+    "No analog data found in file",
+    "No point data found in file",
+    "missing parameter POINT:DESCRIPTIONS",
+    "missing parameter ANALOG:DESCRIPTIONS",
+)
+
+# What the library raises on a file it cannot parse (asserts on the magic and the counts,
+# struct errors on short reads, numpy errors on odd parameter sizes).
+_LIBRARY_ERRORS = (AssertionError, struct.error, ValueError, KeyError, IndexError, TypeError, NameError,
+                   ZeroDivisionError, OverflowError)
+
+
+def _error(path: str, message: str) -> ViconFormatError:
+    return ViconFormatError(path, None, None, message)
+
+
+@contextlib.contextmanager
+def _library(path: str, doing: str) -> Iterator[None]:
+    """Run c3d library calls: its exceptions become errors naming the file, its warnings carry the path."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except ViconFormatError:
+            raise
+        except _LIBRARY_ERRORS as exc:
+            raise _error(path, f"malformed C3D file, the c3d library failed {doing}: {type(exc).__name__}: {exc}") from exc
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if not text.startswith(_BENIGN_WARNINGS):
+            warnings.warn(f"{path}: {text}", stacklevel=3)
+
+
+def _check_header(raw: bytes, path: str) -> None:
+    """The checks the library would only make with an assert or a struct error."""
+    if len(raw) < _HEADER_BYTES:
+        raise _error(path, f"not a C3D file (or truncated): {len(raw)} bytes, shorter than the {_HEADER_BYTES}-byte C3D header")
+    if raw[1] != _MAGIC:
+        raise _error(path, f"not a C3D file: header byte 2 is 0x{raw[1]:02x}, a C3D file has 0x{_MAGIC:02x} there")
+    block = raw[0]
+    blocks = len(raw) // _HEADER_BYTES
+    if block < 2 or block > blocks:
+        raise _error(path, f"truncated or not a C3D file: the header puts the parameters in block {block}, the file has {blocks} blocks of 512 bytes")
+    processor = raw[(block - 1) * _HEADER_BYTES + 3]
+    if processor not in _PROCESSORS:
+        known = ", ".join(f"{k} ({v})" for k, v in _PROCESSORS.items())
+        raise _error(path, f"not a C3D file: processor type {processor} in the parameter section, expected {known}")
+
+
+def _strings(reader: c3d.Reader, key: str, count: int | None, what: str, path: str) -> list[str] | None:
+    """The strings of parameter ``key`` (GROUP:NAME), stripped, continued in NAME2, NAME3, ...
+    as Nexus does past 255 entries; exactly ``count`` of them (any number if None), or None if
+    the parameter is absent."""
+    param = reader.get(key)
+    if param is None:
+        return None
+    out: list[str] = []
+    k = 2
+    while param is not None:
+        out.extend(str(s).strip() for s in np.ravel(param.string_array))
+        if count is None or len(out) >= count:
+            break
+        param = reader.get(f"{key}{k}")
+        k += 1
+    if count is not None and len(out) != count:
+        raise _error(path, f"{key} has {len(out)} entries for {count} {what}")
+    return out
+
+
+def _unit(unit: str, key: str, path: str) -> tuple[float, str]:
+    """Scale to SI and SI unit name, from the CSV reader's table."""
+    if unit not in _UNITS:
+        raise _error(path, f"{key}: unknown unit {unit!r}; known: {', '.join(k for k in _UNITS if k)}")
+    return _UNITS[unit]
+
+
+def _rate(value: float, key: str, path: str) -> float:
+    """A rate stored as float32, as the shortest decimal that gives the same float32 (100, 119.88)."""
+    if not (np.isfinite(value) and value > 0):
+        raise _error(path, f"{key} is {value}; expected a positive rate in Hz")
+    return float(str(np.float32(value)))
+
+
+def _first_frame(reader: c3d.Reader) -> int:
+    """TRIAL:ACTUAL_START_FIELD (two 16-bit words, low first), else the header's first frame."""
+    param = reader.get("TRIAL:ACTUAL_START_FIELD")
+    if param is not None and param.num_elements >= 2:
+        words = param.uint16_array.ravel()
+        return int(words[0]) + int(words[1]) * 65536
+    return int(reader.header.first_frame)
+
+
+def _channel(name: str, index: int, unit: str, si: str, first_column: int, components: tuple[str, ...] | None) -> Channel:
+    """A channel named as the CSV reader names it (``Subject:Label`` or a bare label); an
+    analog channel (``components`` None) has one component, named by its label."""
+    subject, _, label = name.partition(":")
+    if not label:
+        subject, label = None, name
+    components = components or (label,)
+    k = len(components)
+    return Channel(name, subject, label, components, (si,) * k, (unit,) * k,
+                   tuple(range(first_column, first_column + k)), index)
+
+
+def _point_sections(
+    reader: c3d.Reader, xyz: np.ndarray, frame: np.ndarray, rate: float, path: str
+) -> list[Section]:
+    """Trajectories and Model Outputs from the (n, points, 3) coordinates."""
+    used = xyz.shape[1]
+    labels = _strings(reader, "POINT:LABELS", used, "points (POINT:USED)", path)
+    if labels is None:
+        raise _error(path, f"no POINT:LABELS for the {used} points (POINT:USED)")
+    where: dict[str, int] = {}
+    for i, name in enumerate(labels):
+        if not name:
+            raise _error(path, f"POINT:LABELS: point {i + 1} has an empty label")
+        if name in where:
+            raise _error(path, f"POINT:LABELS: label {name!r} appears twice (points {where[name] + 1} and {i + 1})")
+        where[name] = i
+    kind: dict[str, tuple[str, str]] = {}  # label -> (unit, unit parameter) of a model output
+    for group, unit_name in _MODEL_OUTPUT_TYPES:
+        for name in _strings(reader, f"POINT:{group}", None, "labels", path) or ():
+            if name not in where:
+                continue  # a type list may name outputs that were not exported
+            if name in kind:
+                raise _error(path, f"POINT:{group}: {name!r} is also listed as a model output of another type ({kind[name][1]})")
+            units = _strings(reader, f"POINT:{unit_name}", 1, "unit", path)
+            if units is None:
+                raise _error(path, f"POINT:{group} lists {name!r} but there is no POINT:{unit_name}")
+            kind[name] = (units[0], f"POINT:{unit_name}")
+    markers = [i for i, name in enumerate(labels) if name not in kind]
+    outputs = [i for i, name in enumerate(labels) if name in kind]
+    sections = []
+    if markers:
+        units = _strings(reader, "POINT:UNITS", 1, "unit", path)
+        if units is None:
+            raise _error(path, "no POINT:UNITS; the unit of the marker coordinates is not assumed")
+        scale, si = _unit(units[0], "POINT:UNITS", path)
+        if si != "m":
+            raise _error(path, f"POINT:UNITS {units[0]!r} is not a length unit (mm, cm, m)")
+        sections.append(_section("Trajectories", markers, labels, lambda _: (units[0], scale, si), xyz, frame, rate, path))
+    if outputs:
+        def output_unit(name: str) -> tuple[str, float, str]:
+            unit, key = kind[name]
+            return (unit, *_unit(unit, key, path))
+        sections.append(_section("Model Outputs", outputs, labels, output_unit, xyz, frame, rate, path))
+    return sections
+
+
+def _section(
+    title: str,
+    indices: list[int],
+    labels: list[str],
+    unit_of: Callable[[str], tuple[str, float, str]],
+    xyz: np.ndarray,
+    frame: np.ndarray,
+    rate: float,
+    path: str,
+) -> Section:
+    """One section of the points ``indices``, each converted by ``unit_of(label)`` = (unit, scale, SI unit)."""
+    channels: dict[str, Channel] = {}
+    values = np.empty((xyz.shape[0], 3 * len(indices)))
+    for k, i in enumerate(indices):
+        unit, scale, si = unit_of(labels[i])
+        channels[labels[i]] = _channel(labels[i], i + 1, unit, si, 3 * k, XYZ)
+        values[:, 3 * k: 3 * k + 3] = xyz[:, i] * scale
+    return Section(title, rate, frame.copy(), np.zeros_like(frame), values, channels, 0, path)
+
+
+def _devices(reader: c3d.Reader, analog: np.ndarray, frame: np.ndarray, rate: float, path: str) -> Section:
+    """The Devices section from the (n, channels, sub frames) analog samples, already scaled."""
+    n, used, sub = analog.shape
+    labels = _strings(reader, "ANALOG:LABELS", used, "analog channels (ANALOG:USED)", path)
+    if labels is None:
+        raise _error(path, f"no ANALOG:LABELS for the {used} analog channels (ANALOG:USED)")
+    units = _strings(reader, "ANALOG:UNITS", used, "analog channels (ANALOG:USED)", path) or [""] * used
+    values = analog.transpose(0, 2, 1).reshape(n * sub, used).copy()
+    channels: dict[str, Channel] = {}
+    for i, (name, unit) in enumerate(zip(labels, units)):
+        if not name:
+            raise _error(path, f"ANALOG:LABELS: channel {i + 1} has an empty label")
+        if name in channels:
+            raise _error(path, f"ANALOG:LABELS: label {name!r} appears twice (channels {channels[name].file_column} and {i + 1})")
+        scale, si = _unit(unit, f"ANALOG:UNITS of {name!r}", path)
+        values[:, i] *= scale
+        channels[name] = _channel(name, i + 1, unit, si, i, None)
+    return Section("Devices", rate, np.repeat(frame, sub), np.tile(np.arange(sub), n), values, channels, 0, path)
+
+
+def _check_analog_transform(reader: c3d.Reader, path: str) -> None:
+    """SCALE and OFFSET need one entry per channel (the library would fail on a broadcast)."""
+    used = reader.analog_used
+    for name in ("SCALE", "OFFSET"):
+        param = reader.get(f"ANALOG:{name}")
+        if param is not None and 0 < param.num_elements < used:
+            raise _error(path, f"ANALOG:{name} has {param.num_elements} entries for {used} analog channels (ANALOG:USED)")
+
+
+def read_c3d(path: str | os.PathLike[str]) -> ViconFile:
+    """Read a C3D file into the sections a Nexus CSV export of the same trial has.
+
+    Trajectories (markers, m), Model Outputs (points listed in POINT:ANGLES, FORCES, ...), and
+    Devices (analog channels, SI, sub frames); see the module docstring. Raises
+    :class:`ViconFormatError` naming the file for a file that is not C3D, truncated, or
+    inconsistent (label counts, unknown units), ``OSError`` if it cannot be read.
+    """
+    p = os.fspath(path)
+    with open(p, "rb") as fh:
+        raw = fh.read()
+    _check_header(raw, p)
+    with _library(p, "on the header or parameters"):
+        reader = c3d.Reader(io.BytesIO(raw))
+        point_rate = _rate(reader.point_rate, "POINT:RATE", p)
+        first, last = _first_frame(reader), int(reader.last_frame)
+        n = last - first + 1
+        if n < 0:
+            raise _error(p, f"the last frame {last} comes before the first frame {first}")
+        used = reader.point_used
+        analogs = reader.analog_used
+        sub = reader.analog_per_frame if analogs else 0
+        _check_analog_transform(reader, p)
+    xyz = np.full((n, used, 3), np.nan)
+    analog = np.full((n, analogs, sub), np.nan)
+    got = 0
+    with _library(p, "on the data"):
+        # islice: the library counts the frames from its own first frame, which differs
+        # from the specification's (low word + 65536 * high word) above frame 65535.
+        for k, (_, points, samples) in enumerate(itertools.islice(reader.read_frames(copy=False), n)):
+            ok = points[:, 3] >= 0  # residual -1: no point in this frame
+            xyz[k, ok] = points[ok, :3]
+            if analogs:
+                analog[k] = samples
+            got = k + 1
+    if got < n:
+        raise _error(p, f"truncated: the data block holds {got} of the {n} frames {first}..{last} its header declares")
+    frame = np.arange(first, first + n, dtype=np.int64)
+    sections = _point_sections(reader, xyz, frame, point_rate, p) if used else []
+    if analogs:
+        sections.append(_devices(reader, analog, frame, _rate(reader.analog_rate, "ANALOG:RATE", p), p))
+    if not sections:
+        raise _error(p, "the file holds no 3D points (POINT:USED 0) and no analog channels (ANALOG:USED 0)")
+    return ViconFile(path=p, separator="", sections={s.title: s for s in sections})
+
+
+def _pack(strings: list[str]) -> tuple[str, int]:
+    """Strings padded to one width (at least 1), as a C3D string array stores them."""
+    width = max(1, max(len(s) for s in strings))
+    return "".join(s.ljust(width) for s in strings), width
+
+
+def _to_write(data: ViconFile | Section, analogs: Section | None) -> tuple[Section, Section | None]:
+    """The marker and analog sections to write; refuses sections C3D would lose."""
+    if isinstance(data, Section):
+        return data, analogs
+    if analogs is not None:
+        raise ValueError(f"write_c3d: {data.path}: give analogs with a marker Section, not with a ViconFile (its Devices are written)")
+    other = [t for t in data.sections if t not in ("Trajectories", "Devices")]
+    if other:
+        raise ValueError(f"write_c3d: {data.path}: sections {other} have no place in the C3D files written here (Trajectories, Devices)")
+    if "Trajectories" not in data.sections:
+        raise ValueError(f"write_c3d: {data.path} has no Trajectories section; a C3D file needs its points' frames")
+    return data.sections["Trajectories"], data.sections.get("Devices")
+
+
+def _marker_frames(markers: Section) -> np.ndarray:
+    """The (n, points, 3) positions in m; refuses what C3D cannot hold (missing frames, non-markers)."""
+    for name, ch in markers.channels.items():
+        if ch.components != XYZ or set(ch.units) != {"m"}:
+            raise ValueError(f"write_c3d: {markers.path}: {markers.title}: {name!r} has components {ch.components} in {ch.units}; a C3D point is X, Y, Z in m")
+    if not markers.channels:
+        raise ValueError(f"write_c3d: {markers.path}: {markers.title} has no channel")
+    frame = markers.frame
+    if markers.n_rows == 0 or (markers.sub_frame != 0).any() or (np.diff(frame) != 1).any():
+        raise ValueError(f"write_c3d: {markers.path}: {markers.title}: a C3D file holds consecutive frames, one row each; these rows are not")
+    if not 1 <= frame[0] <= 65534:
+        # The library (0.6.0) reads TRIAL:ACTUAL_START_FIELD back wrong from frame 65535 on.
+        raise ValueError(f"write_c3d: {markers.path}: first frame {frame[0]} outside 1..65534, which the c3d library writes right")
+    return np.stack([markers.position(name) for name in markers.channels], axis=1)
+
+
+def _analog_frames(devices: Section, markers: Section) -> tuple[np.ndarray, list[str], list[str]]:
+    """The (n, columns, sub frames) samples, their labels and SI units."""
+    n, sub = markers.n_rows, devices.sub_frames
+    aligned = (
+        devices.n_rows == n * sub
+        and np.array_equal(devices.frame, np.repeat(markers.frame, sub))
+        and np.array_equal(devices.sub_frame, np.tile(np.arange(sub), n))
+    )
+    if not aligned:
+        raise ValueError(f"write_c3d: {devices.path}: {devices.title}: need {sub} sub frames for each of the frames {markers.frame[0]}..{markers.frame[-1]} of the markers")
+    if not np.isclose(devices.rate, sub * markers.rate, rtol=1e-9, atol=0):
+        raise ValueError(f"write_c3d: {devices.path}: {devices.title}: rate {devices.rate} Hz is not {sub} sub frames x {markers.rate} Hz")
+    labels, units, cols = [], [], []
+    for name, ch in devices.channels.items():
+        for comp, unit, col in zip(ch.components, ch.units, ch.columns):
+            labels.append(name if len(ch.components) == 1 else f"{name}.{comp}")
+            units.append(unit)
+            cols.append(col)
+    samples = devices.values[:, cols].reshape(n, sub, len(cols)).transpose(0, 2, 1)
+    return samples, labels, units
+
+
+def write_c3d(
+    path: str | os.PathLike[str],
+    data: ViconFile | Section,
+    analogs: Section | None = None,
+    point_units: str = "mm",
+) -> None:
+    """Write markers, and analog channels, to a C3D file with the c3d library's ``Writer``.
+
+    ``data``: a ViconFile (its Trajectories and optional Devices; other sections are refused)
+    or a Section of markers (X, Y, Z in m per channel, consecutive frames), with ``analogs``
+    a Devices-like Section (``sub_frames`` rows per marker frame, at ``sub_frames`` times the
+    marker rate). Points are stored as float32 in ``point_units`` (a length of the reader's unit
+    table), a gap (any NaN) as a missing point (residual -1); analog values as float32 in
+    their SI units (scale 1, offset 0), labelled by channel name (``name.component`` for a
+    channel of several components). Frame numbers are kept (TRIAL:ACTUAL_START_FIELD).
+    :func:`read_c3d` reads the file back. Raises ``ValueError`` for what C3D cannot hold.
+    """
+    p = os.fspath(path)
+    markers, devices = _to_write(data, analogs)
+    scale, si = _UNITS.get(point_units, (0.0, ""))
+    if si != "m":
+        raise ValueError(f"write_c3d: point_units {point_units!r} is not a length unit of the table ({', '.join(k for k, v in _UNITS.items() if v[1] == 'm')})")
+    xyz = _marker_frames(markers)
+    n, used = xyz.shape[:2]
+    labels = list(markers.channels)
+    if devices is not None:
+        samples, alabels, aunits = _analog_frames(devices, markers)
+    else:
+        samples, alabels, aunits = np.empty((n, 0, 0)), [], []
+    sub = samples.shape[2]
+    with _library(p, "to write"):
+        writer = c3d.Writer(point_rate=markers.rate, analog_rate=sub * float(np.float32(markers.rate)),
+                            point_scale=-1.0, point_units=point_units)
+        writer.set_point_labels(labels)
+        writer.set_start_frame(int(markers.frame[0]))
+        if alabels:
+            writer.set_analog_labels(alabels)
+            text, width = _pack(aunits)
+            writer.analog_group.add_str("UNITS", "Analog units", text, width, len(aunits))
+        frames = np.empty((n, 2), dtype=object)  # filled one by one: numpy would merge equal shapes
+        missing = np.isnan(xyz).any(axis=2)
+        for k in range(n):
+            points = np.zeros((used, 5), dtype=np.float32)
+            points[:, :3] = np.where(missing[k, :, None], 0.0, xyz[k] / scale)
+            points[missing[k], 3] = -1.0
+            frames[k, 0], frames[k, 1] = points, samples[k]
+        writer.add_frames(frames)
+        buf = io.BytesIO()
+        writer.write(buf)
+    with open(p, "wb") as fh:
+        fh.write(buf.getvalue())
