@@ -1,15 +1,17 @@
-"""The ROS graph as the command-line tools see it: a hidden node, topic types, matching QoS."""
+"""The ROS graph as the command-line tools see it: a hidden node, topic types, matching QoS,
+and QoS profiles in the YAML layout rosbag2 keeps them in."""
 from __future__ import annotations
 
 import contextlib
 import os
 import time
-from typing import Iterator
+from typing import Any, Iterator, Sequence
 
 import rclpy
+from rclpy.duration import Duration, Infinite
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 
@@ -65,19 +67,85 @@ def wait_for_topic_type(node: Node, topic: str, timeout: float) -> str:
 
 
 def subscription_qos(node: Node, topic: str, depth: int = 100) -> QoSProfile:
-    """A QoS that matches every publisher of a topic, as ros2cli chooses it.
+    """A QoS that matches every publisher of a topic, as ros2cli chooses it (see :func:`matching_qos`)."""
+    return matching_qos([p.qos_profile for p in node.get_publishers_info_by_topic(topic)], depth)
+
+
+def matching_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
+    """The subscription QoS that matches every one of these publisher QoS profiles.
 
     Reliable only if all publishers are reliable; transient local only if all are; otherwise
-    best effort and volatile, which match any publisher.
+    best effort and volatile, which match any publisher (rosbag2's ``adapt_request_to_offers``).
     """
-    publishers = node.get_publishers_info_by_topic(topic)
-    reliable = bool(publishers) and all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
-    latched = bool(publishers) and all(
-        p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers
-    )
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
+
+
+def describe_qos(qos: QoSProfile) -> str:
+    """A QoS in a few words for a log line: "reliable, transient local, keep last 1000"."""
+    words = [qos.reliability.name.lower().replace("_", " "), qos.durability.name.lower().replace("_", " ")]
+    history = qos.history.name.lower().replace("_", " ")
+    words.append(f"{history} {qos.depth}" if qos.history == HistoryPolicy.KEEP_LAST else history)
+    return ", ".join(words)
+
+
+# --- QoS in rosbag2's YAML layout (metadata version 9) ---------------------------------------------
+
+# Durations are {sec, nsec}, as rmw_time_t; the "infinite" that Fast DDS reported before
+# RMW_DURATION_INFINITE existed (rosbag2 reads both as infinite).
+_FOXY_FASTDDS_INFINITE = (0x7FFFFFFF, 0xFFFFFFFF)
+_POLICIES = {"history": HistoryPolicy, "reliability": ReliabilityPolicy, "durability": DurabilityPolicy,
+             "liveliness": LivelinessPolicy}
+_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+QOS_KEYS = ("history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+            "liveliness_lease_duration", "avoid_ros_namespace_conventions")
+
+
+def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
+    """A QoS as rosbag2 writes it in ``offered_qos_profiles`` (version 9: policy names, {sec, nsec})."""
+    def duration(value: Duration) -> dict[str, int]:
+        sec, nsec = divmod(value.nanoseconds, 1_000_000_000)
+        return {"sec": sec, "nsec": nsec}
+
+    return {
+        "history": qos.history.name.lower(),
+        "depth": qos.depth,
+        "reliability": qos.reliability.name.lower(),
+        "durability": qos.durability.name.lower(),
+        "deadline": duration(qos.deadline),
+        "lifespan": duration(qos.lifespan),
+        "liveliness": qos.liveliness.name.lower(),
+        "liveliness_lease_duration": duration(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def qos_from_dict(profile: dict[str, Any], where: str) -> QoSProfile:
+    """The QoS of one ``offered_qos_profiles`` entry (policy names of version 9, or the numbers of
+    earlier versions); ``where`` names the bag and topic in the error for a malformed entry."""
+    missing = [key for key in QOS_KEYS if key not in profile]
+    if missing:
+        raise ValueError(f"{where}: QoS profile without {', '.join(missing)}")
+    values: dict[str, Any] = {}
+    for key, policy in _POLICIES.items():
+        value = profile[key]
+        try:
+            values[key] = policy(value) if isinstance(value, int) else policy[str(value).upper()]
+        except (KeyError, ValueError):
+            choices = ", ".join(p.name.lower() for p in policy)
+            raise ValueError(f"{where}: QoS {key} {value!r} is not one of {choices}") from None
+    for key in _DURATIONS:
+        value = profile[key]
+        if not isinstance(value, dict) or not {"sec", "nsec"} <= value.keys():
+            raise ValueError(f"{where}: QoS {key} {value!r} is not a {{sec, nsec}} duration")
+        sec, nsec = int(value["sec"]), int(value["nsec"])
+        values[key] = (Infinite if (sec, nsec) == _FOXY_FASTDDS_INFINITE
+                       else Duration(nanoseconds=sec * 1_000_000_000 + nsec))
+    return QoSProfile(depth=int(profile["depth"]),
+                      avoid_ros_namespace_conventions=bool(profile["avoid_ros_namespace_conventions"]), **values)

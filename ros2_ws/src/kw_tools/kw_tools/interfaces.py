@@ -2,17 +2,21 @@
 
 rosidl_runtime_py is not available from PyPI, so this module does the little of it the tools
 need, for any interface package installed in an ament prefix (the standard ones and kw_msgs).
+The prefixes searched are those of AMENT_PREFIX_PATH, then the running Python's own prefix
+(``sys.prefix``: the venv the ROS packages are installed into), so that a plain venv activation,
+without the project's environment script, finds the definitions too.
 """
 from __future__ import annotations
 
 import array
 import importlib
+import os
 import re
+import sys
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 PRIMITIVE_TYPES = frozenset(
     "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string wstring".split()
@@ -53,12 +57,25 @@ def type_name_of(msg_class: type) -> str:
     return f"{package}/{kind}/{msg_class.__name__}"
 
 
+def ament_prefixes() -> list[Path]:
+    """The ament prefixes to search: AMENT_PREFIX_PATH's, then ``sys.prefix`` if it is not one of them."""
+    prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if Path(sys.prefix) not in prefixes:
+        prefixes.append(Path(sys.prefix))
+    return prefixes
+
+
+def package_share(package: str) -> Path:
+    """The share folder of an installed package: the first prefix whose ament index lists it."""
+    for prefix in ament_prefixes():
+        if (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).is_file():
+            return prefix / "share" / package
+    searched = os.pathsep.join(str(p) for p in ament_prefixes())
+    raise InterfaceError(f"package {package!r} is in no ament prefix (searched {searched})")
+
+
 def _definition_file(package: str, name: str) -> Path:
-    try:
-        share = Path(get_package_share_directory(package))
-    except PackageNotFoundError as error:
-        raise InterfaceError(f"package {package!r} is not in any ament prefix (AMENT_PREFIX_PATH)") from error
-    path = share / "msg" / f"{name}.msg"
+    path = package_share(package) / "msg" / f"{name}.msg"
     if not path.is_file():
         raise InterfaceError(f"no definition {path} for {package}/msg/{name}")
     return path
