@@ -47,6 +47,9 @@ _MODEL_OUTPUT_TYPES: tuple[tuple[str, str], ...] = (
     ("SCALARS", "SCALAR_UNITS"),
 )
 
+# The C3D type list of a model output written in this SI unit (others: SCALARS).
+_TYPE_OF_UNIT: dict[str, str] = {"rad": "ANGLES", "N": "FORCES", "N.m": "MOMENTS", "W": "POWERS"}
+
 _HEADER_BYTES = 512
 _MAGIC = 0x50
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
@@ -70,20 +73,26 @@ def _error(path: str, message: str) -> ViconFormatError:
 
 
 @contextlib.contextmanager
-def _library(path: str, doing: str) -> Iterator[None]:
-    """Run c3d library calls: its exceptions become errors naming the file, its warnings carry the path."""
+def _library_warnings(path: str) -> Iterator[None]:
+    """Run c3d library calls: its warnings come out with the path, but for the benign ones."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        try:
-            yield
-        except ViconFormatError:
-            raise
-        except _LIBRARY_ERRORS as exc:
-            raise _error(path, f"malformed C3D file, the c3d library failed {doing}: {type(exc).__name__}: {exc}") from exc
+        yield
     for w in caught:
         text = " ".join(str(w.message).split())
         if not text.startswith(_BENIGN_WARNINGS):
             warnings.warn(f"{path}: {text}", stacklevel=3)
+
+
+@contextlib.contextmanager
+def _library_errors(path: str, doing: str) -> Iterator[None]:
+    """Run c3d library calls on a file being read: its exceptions become errors naming the file."""
+    try:
+        yield
+    except ViconFormatError:
+        raise
+    except _LIBRARY_ERRORS as exc:
+        raise _error(path, f"malformed C3D file, the c3d library failed {doing}: {type(exc).__name__}: {exc}") from exc
 
 
 def _check_header(raw: bytes, path: str) -> None:
@@ -263,7 +272,7 @@ def read_c3d(path: str | os.PathLike[str]) -> ViconFile:
     with open(p, "rb") as fh:
         raw = fh.read()
     _check_header(raw, p)
-    with _library(p, "on the header or parameters"):
+    with _library_warnings(p), _library_errors(p, "on the header or parameters"):
         reader = c3d.Reader(io.BytesIO(raw))
         point_rate = _rate(reader.point_rate, "POINT:RATE", p)
         first, last = _first_frame(reader), int(reader.last_frame)
@@ -277,7 +286,7 @@ def read_c3d(path: str | os.PathLike[str]) -> ViconFile:
     xyz = np.full((n, used, 3), np.nan)
     analog = np.full((n, analogs, sub), np.nan)
     got = 0
-    with _library(p, "on the data"):
+    with _library_warnings(p), _library_errors(p, "on the data"):
         # islice: the library counts the frames from its own first frame, which differs
         # from the specification's (low word + 65536 * high word) above frame 65535.
         for k, (_, points, samples) in enumerate(itertools.islice(reader.read_frames(copy=False), n)):
@@ -303,25 +312,42 @@ def _pack(strings: list[str]) -> tuple[str, int]:
     return "".join(s.ljust(width) for s in strings), width
 
 
-def _to_write(data: ViconFile | Section, analogs: Section | None) -> tuple[Section, Section | None]:
-    """The marker and analog sections to write; refuses sections C3D would lose."""
+def _to_write(data: ViconFile | Section, analogs: Section | None) -> tuple[Section, Section | None, Section | None]:
+    """The marker, model-output and analog sections to write; refuses sections C3D would lose."""
     if isinstance(data, Section):
-        return data, analogs
+        return data, None, analogs
     if analogs is not None:
         raise ValueError(f"write_c3d: {data.path}: give analogs with a marker Section, not with a ViconFile (its Devices are written)")
-    other = [t for t in data.sections if t not in ("Trajectories", "Devices")]
+    other = [t for t in data.sections if t not in ("Trajectories", "Model Outputs", "Devices")]
     if other:
-        raise ValueError(f"write_c3d: {data.path}: sections {other} have no place in the C3D files written here (Trajectories, Devices)")
+        raise ValueError(f"write_c3d: {data.path}: sections {other} have no place in a C3D file (Trajectories, Model Outputs, Devices)")
     if "Trajectories" not in data.sections:
         raise ValueError(f"write_c3d: {data.path} has no Trajectories section; a C3D file needs its points' frames")
-    return data.sections["Trajectories"], data.sections.get("Devices")
+    return data.sections["Trajectories"], data.sections.get("Model Outputs"), data.sections.get("Devices")
 
 
-def _marker_frames(markers: Section) -> np.ndarray:
-    """The (n, points, 3) positions in m; refuses what C3D cannot hold (missing frames, non-markers)."""
-    for name, ch in markers.channels.items():
-        if ch.components != XYZ or set(ch.units) != {"m"}:
-            raise ValueError(f"write_c3d: {markers.path}: {markers.title}: {name!r} has components {ch.components} in {ch.units}; a C3D point is X, Y, Z in m")
+def _output_types(outputs: Section) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """Model-output labels per C3D type list (ANGLES, ...) by their SI unit, and each type's unit.
+
+    Units without a type of their own go to SCALARS; a type holds one unit (its *_UNITS)."""
+    types: dict[str, list[str]] = {}
+    units: dict[str, str] = {}
+    for name, ch in outputs.channels.items():
+        unit = ch.units[0]
+        group = _TYPE_OF_UNIT.get(unit, "SCALARS")
+        if units.setdefault(group, unit) != unit:
+            raise ValueError(f"write_c3d: {outputs.path}: {outputs.title}: {name!r} in {unit!r} and another in {units[group]!r} would share POINT:{group}, which has one unit")
+        types.setdefault(group, []).append(name)
+    return types, units
+
+
+def _point_frames(markers: Section, outputs: Section | None) -> np.ndarray:
+    """The (n, points, 3) values in SI of the markers, then the model outputs; refuses what C3D
+    cannot hold (missing frames, other components, outputs on other frames)."""
+    for sec in (markers, outputs) if outputs is not None else (markers,):
+        for name, ch in sec.channels.items():
+            if ch.components != XYZ or len(set(ch.units)) != 1 or (sec is markers and ch.units[0] != "m"):
+                raise ValueError(f"write_c3d: {sec.path}: {sec.title}: {name!r} has components {ch.components} in {ch.units}; a C3D point is X, Y, Z in one unit, m for a marker")
     if not markers.channels:
         raise ValueError(f"write_c3d: {markers.path}: {markers.title} has no channel")
     frame = markers.frame
@@ -330,7 +356,12 @@ def _marker_frames(markers: Section) -> np.ndarray:
     if not 1 <= frame[0] <= 65534:
         # The library (0.6.0) reads TRIAL:ACTUAL_START_FIELD back wrong from frame 65535 on.
         raise ValueError(f"write_c3d: {markers.path}: first frame {frame[0]} outside 1..65534, which the c3d library writes right")
-    return np.stack([markers.position(name) for name in markers.channels], axis=1)
+    columns = [markers.get(name) for name in markers.channels]
+    if outputs is not None:
+        if not (np.array_equal(outputs.frame, frame) and np.array_equal(outputs.sub_frame, markers.sub_frame) and outputs.rate == markers.rate):
+            raise ValueError(f"write_c3d: {outputs.path}: {outputs.title}: not on the frames and rate of {markers.title}, as C3D points must be")
+        columns += [outputs.get(name) for name in outputs.channels]
+    return np.stack(columns, axis=1)
 
 
 def _analog_frames(devices: Section, markers: Section) -> tuple[np.ndarray, list[str], list[str]]:
@@ -361,34 +392,42 @@ def write_c3d(
     analogs: Section | None = None,
     point_units: str = "mm",
 ) -> None:
-    """Write markers, and analog channels, to a C3D file with the c3d library's ``Writer``.
+    """Write markers, model outputs and analog channels to a C3D file with the c3d library's ``Writer``.
 
-    ``data``: a ViconFile (its Trajectories and optional Devices; other sections are refused)
-    or a Section of markers (X, Y, Z in m per channel, consecutive frames), with ``analogs``
-    a Devices-like Section (``sub_frames`` rows per marker frame, at ``sub_frames`` times the
-    marker rate). Points are stored as float32 in ``point_units`` (a length of the reader's unit
-    table), a gap (any NaN) as a missing point (residual -1); analog values as float32 in
-    their SI units (scale 1, offset 0), labelled by channel name (``name.component`` for a
-    channel of several components). Frame numbers are kept (TRIAL:ACTUAL_START_FIELD).
+    ``data``: a ViconFile (its Trajectories, optional Model Outputs and Devices; other sections
+    are refused) or a Section of markers (X, Y, Z in m per channel, consecutive frames), with
+    ``analogs`` a Devices-like Section (``sub_frames`` rows per marker frame, at ``sub_frames``
+    times the marker rate). Points are stored as float32, markers in ``point_units`` (a length
+    of the reader's unit table), model outputs in their SI unit, listed in POINT:ANGLES (rad),
+    FORCES (N), MOMENTS (N.m), POWERS (W) or SCALARS (any other unit, one for all); a gap (any
+    NaN) is a missing point (residual -1). Analog values are float32 in their SI units (scale 1,
+    offset 0), labelled by channel name (``name.component`` for a channel of several
+    components). Frame numbers are kept (TRIAL:ACTUAL_START_FIELD).
     :func:`read_c3d` reads the file back. Raises ``ValueError`` for what C3D cannot hold.
     """
     p = os.fspath(path)
-    markers, devices = _to_write(data, analogs)
+    markers, outputs, devices = _to_write(data, analogs)
     scale, si = _UNITS.get(point_units, (0.0, ""))
     if si != "m":
         raise ValueError(f"write_c3d: point_units {point_units!r} is not a length unit of the table ({', '.join(k for k, v in _UNITS.items() if v[1] == 'm')})")
-    xyz = _marker_frames(markers)
+    xyz = _point_frames(markers, outputs)
     n, used = xyz.shape[:2]
-    labels = list(markers.channels)
+    m = len(markers.channels)
+    labels = list(markers.channels) + (list(outputs.channels) if outputs is not None else [])
+    types, type_units = _output_types(outputs) if outputs is not None else ({}, {})
     if devices is not None:
         samples, alabels, aunits = _analog_frames(devices, markers)
     else:
         samples, alabels, aunits = np.empty((n, 0, 0)), [], []
     sub = samples.shape[2]
-    with _library(p, "to write"):
+    with _library_warnings(p):
         writer = c3d.Writer(point_rate=markers.rate, analog_rate=sub * float(np.float32(markers.rate)),
                             point_scale=-1.0, point_units=point_units)
         writer.set_point_labels(labels)
+        for group, unit_name in _MODEL_OUTPUT_TYPES:
+            if group in types:
+                writer.point_group.add_str(group, f"{group.lower()} among the points", *_pack(types[group]), len(types[group]))
+                writer.point_group.add_str(unit_name, f"unit of the {group.lower()}", *_pack([type_units[group]]))
         writer.set_start_frame(int(markers.frame[0]))
         if alabels:
             writer.set_analog_labels(alabels)
@@ -396,9 +435,11 @@ def write_c3d(
             writer.analog_group.add_str("UNITS", "Analog units", text, width, len(aunits))
         frames = np.empty((n, 2), dtype=object)  # filled one by one: numpy would merge equal shapes
         missing = np.isnan(xyz).any(axis=2)
+        stored = np.where(missing[:, :, None], 0.0, xyz)
+        stored[:, :m] /= scale  # markers in point_units, model outputs in SI (their *_UNITS)
         for k in range(n):
             points = np.zeros((used, 5), dtype=np.float32)
-            points[:, :3] = np.where(missing[k, :, None], 0.0, xyz[k] / scale)
+            points[:, :3] = stored[k]
             points[missing[k], 3] = -1.0
             frames[k, 0], frames[k, 1] = points, samples[k]
         writer.add_frames(frames)
