@@ -347,6 +347,7 @@ class _Source:
         self.pos = 0
         self.eof = False
         self.line = 0
+        self.read_bytes = 0
         self._fill(1)
         if self.buf.startswith(b"\xef\xbb\xbf"):
             self.pos = 3
@@ -356,6 +357,7 @@ class _Source:
         while not self.eof and len(self.buf) - self.pos < need:
             more = self.fh.read(max(self.block, need))
             self.eof = not more
+            self.read_bytes += len(more)
             self.buf = self.buf[self.pos:] + more
             self.pos = 0
 
@@ -366,6 +368,11 @@ class _Source:
             if end >= 0 or self.eof:
                 return end if end >= 0 else len(self.buf)
             self._fill(len(self.buf) - self.pos + self.block)
+
+    @property
+    def offset(self) -> int:
+        """Offset in the file of the next unread byte."""
+        return self.read_bytes - len(self.buf) + self.pos
 
     def at_end(self) -> bool:
         """True when every byte has been consumed."""
@@ -392,24 +399,19 @@ class _Source:
         self._fill(limit)
         return self.buf[self.pos:self.pos + limit]
 
-    def block_of_rows(self) -> tuple[bytes, bool]:
-        """The next whole lines, about ``block`` bytes of them, not consumed; and whether they
-        reach the end of the file."""
+    def block_of_rows(self) -> tuple[int, int, bool]:
+        """The next whole lines, about ``block`` bytes of them, as ``buf[start:end]`` (not
+        consumed); and whether they reach the end of the file."""
         self._fill(self.block)
         end = self.buf.rfind(b"\n", self.pos, self.pos + self.block) + 1
         if end == 0:  # no line end in the block: one long line, or the file's unended last line
             end = min(self._line_end() + 1, len(self.buf))
-        return self.buf[self.pos:end], self.eof and end == len(self.buf)
+        return self.pos, end, self.eof and end == len(self.buf)
 
     def consume(self, nbytes: int, nlines: int) -> None:
         """Move past ``nbytes`` bytes holding ``nlines`` lines."""
         self.pos += nbytes
         self.line += nlines
-
-
-def _count_lines(data: bytes) -> int:
-    """Lines in ``data``, an unended last line included."""
-    return data.count(b"\n") + (1 if data and not data.endswith(b"\n") else 0)
 
 
 class _Rows:
@@ -428,7 +430,9 @@ class _Rows:
     def reserve(self, rows: int) -> None:
         """Room for ``rows`` rows in all."""
         cap = self.frame.shape[0]
-        if rows > cap:
+        if cap == 0:  # not resize: it would write zeros over all the new room
+            self.frame, self.sub, self.values = np.empty(rows), np.empty(rows), np.empty((rows, self.values.shape[1]))
+        elif rows > cap:
             self._resize(max(rows, int(cap * 1.25)))
 
     def _resize(self, cap: int) -> None:
@@ -595,18 +599,25 @@ class _Reader:
         rows = _Rows(ncols - 2)
         parser = _ArrowRows(self, title, ncols, scales)
         while True:
-            chunk, final = src.block_of_rows()
-            if not chunk:
+            start, end, final = src.block_of_rows()
+            if start == end:
                 break
+            buf = src.buf
+            nlines = buf.count(b"\n", start, end) + (buf[end - 1] != 10)
+            if rows.n == 0:  # size the arrays from this block's bytes per row
+                rest = max(self.size - src.offset - (end - start), 0)
+                rows.reserve(nlines + int(rest * nlines / (end - start) * 1.02) + 1)
+            # The common case: the whole block is data rows and pyarrow reads it as it is.
+            if parser.parse(rows, memoryview(buf)[start:end], nlines, whole=True):
+                src.consume(end - start, nlines)
+                continue
+            chunk = buf[start:end]
             extent, ends = self._extent(chunk)
-            part = chunk[:extent]
-            if part:
-                nlines = _count_lines(part)
-                if rows.n == 0:  # size the arrays from this block's bytes per row
-                    rest = max(self.size - src.pos - len(part), 0)
-                    rows.reserve(nlines + int(rest * nlines / len(part) * 1.02) + 1)
+            if extent:
+                part = chunk[:extent]
+                nlines = part.count(b"\n") + (part[-1] != 10)
                 parser.add(rows, part, src.line + 1, nlines, final and not ends and extent == len(chunk))
-                src.consume(len(part), nlines)
+                src.consume(extent, nlines)
             if ends:
                 break
         return rows.finish()
@@ -639,12 +650,16 @@ class _Reader:
         out: list[str] = []
         for r, line in enumerate(lines):
             ln = first_line + r
-            cells = (line[:-1] if line.endswith("\r") else line).split(sep)
+            line = line[:-1] if line.endswith("\r") else line
+            if "\r" in line:
+                raise self.error(ln, line[:line.index("\r")].count(sep) + 1, "a carriage return inside a line; lines must end with LF or CRLF")
+            cells = line.split(sep)
             n = len(cells)
             while n > ncols and not cells[n - 1].strip(" \t"):
                 n -= 1
             if n > ncols:
-                raise self.error(ln, ncols + 1, f"{title}: a value beyond the last of the {ncols} header columns, found {cells[ncols].strip()[:40]!r}")
+                c = next(c for c in range(ncols, n) if cells[c].strip(" \t"))
+                raise self.error(ln, c + 1, f"{title}: a value beyond the last of the {ncols} header columns, found {cells[c].strip()[:40]!r}")
             if n < ncols:
                 if last_in_file and r == len(lines) - 1:
                     if self.drop_truncated:
@@ -700,7 +715,7 @@ class _ArrowRows:
 
     def __init__(self, reader: _Reader, title: str, ncols: int, scales: np.ndarray) -> None:
         self.reader, self.title, self.ncols, self.scales = reader, title, ncols, scales
-        self.parse = pa_csv.ParseOptions(delimiter=reader.sep, quote_char=False, ignore_empty_lines=False)
+        self.parse_options = pa_csv.ParseOptions(delimiter=reader.sep, quote_char=False, ignore_empty_lines=False)
         self.block = max(1 << 20, reader.src.block // 4)
 
     def _table(self, data: bytes, width: int) -> pa.Table | None:
@@ -710,18 +725,27 @@ class _ArrowRows:
         convert = pa_csv.ConvertOptions(column_types=dict.fromkeys(names, pa.float64()), null_values=[""],
                                         quoted_strings_can_be_null=False)
         try:
-            return pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=self.parse, convert_options=convert)
+            return pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=self.parse_options, convert_options=convert)
         except pa.ArrowInvalid:
             return None
 
-    def add(self, rows: _Rows, part: bytes, first_line: int, nlines: int, last_in_file: bool) -> None:
-        """Append the rows of ``part`` (whole lines starting at ``first_line``) to ``rows``."""
-        sep = self.reader.sep
-        data = part.replace(b",", b".") if sep == ";" else part
-        first = data[:data.find(b"\n")] if b"\n" in data else data
-        width = max(first.rstrip(b"\r").count(sep.encode()) + 1, self.ncols)
+    def parse(self, rows: _Rows, data: bytes | memoryview, nlines: int, whole: bool) -> bool:
+        """Append the ``nlines`` rows of ``data`` to ``rows`` if pyarrow reads them and they obey
+        the rules (``whole``: also no empty frame cell, which may be a row ending the block)."""
+        sep = self.reader.sep.encode()
+        head = bytes(data[:1 << 16])
+        width = max(head.split(b"\n", 1)[0].rstrip(b"\r").count(sep) + 1, self.ncols)
+        if sep == b";":
+            data = bytes(data).replace(b",", b".")
         table = self._table(data, width)
-        if table is not None and table.num_rows == nlines and self._accept(rows, table, width):
+        if table is None or table.num_rows != nlines or (whole and table.column(0).null_count):
+            return False
+        return self._accept(rows, table, width)
+
+    def add(self, rows: _Rows, part: bytes, first_line: int, nlines: int, last_in_file: bool) -> None:
+        """Append the rows of ``part`` (data rows starting at ``first_line``) to ``rows``, or
+        raise the error of the first cell that breaks the rules."""
+        if self.parse(rows, part, nlines, whole=False):
             return
         fixed = self.reader.scan(part, first_line, self.title, self.ncols, last_in_file)
         table = self._table(fixed, self.ncols) if fixed else None
@@ -744,7 +768,7 @@ class _ArrowRows:
             np.multiply(cols[j + 2].to_numpy(), scale, out=block[:, j])
         if strict and not self.reader.allow_nonfinite:
             nulls = sum(cols[j].null_count for j in range(2, self.ncols))
-            if np.isinf(block).any() or np.count_nonzero(np.isnan(block)) != nulls:
+            if np.count_nonzero(np.isfinite(block)) + nulls != block.size:  # an inf, or a nan that is no empty cell
                 return False
         rows.n = r1
         return True
