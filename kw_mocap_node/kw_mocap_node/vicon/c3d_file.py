@@ -54,12 +54,14 @@ _HEADER_BYTES = 512
 _MAGIC = 0x50
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 
-# Library warnings that say nothing the sections do not show (no analogs, no descriptions).
-_BENIGN_WARNINGS: tuple[str, ...] = (
+# Library warnings that say nothing the sections do not show (no analogs, no descriptions),
+# or that an error says better (a short data block is the "truncated" error).
+_COVERED_WARNINGS: tuple[str, ...] = (
     "No analog data found in file",
     "No point data found in file",
     "missing parameter POINT:DESCRIPTIONS",
     "missing parameter ANALOG:DESCRIPTIONS",
+    "reached end of file (EOF)",
 )
 
 # What the library raises on a file it cannot parse (asserts on the magic and the counts,
@@ -74,13 +76,13 @@ def _error(path: str, message: str) -> ViconFormatError:
 
 @contextlib.contextmanager
 def _library_warnings(path: str) -> Iterator[None]:
-    """Run c3d library calls: its warnings come out with the path, but for the benign ones."""
+    """Run c3d library calls: its warnings come out with the path, but for the covered ones."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         yield
     for w in caught:
         text = " ".join(str(w.message).split())
-        if not text.startswith(_BENIGN_WARNINGS):
+        if not text.startswith(_COVERED_WARNINGS):
             warnings.warn(f"{path}: {text}", stacklevel=3)
 
 
