@@ -652,7 +652,7 @@ class _Reader:
             ln = first_line + r
             line = line[:-1] if line.endswith("\r") else line
             if "\r" in line:
-                raise self.error(ln, line[:line.index("\r")].count(sep) + 1, "a carriage return inside a line; lines must end with LF or CRLF")
+                raise self.error(ln, line[:line.index("\r")].count(sep) + 1, f"{title}: a carriage return inside a line; lines must end with LF or CRLF")
             cells = line.split(sep)
             n = len(cells)
             while n > ncols and not cells[n - 1].strip(" \t"):
