@@ -295,6 +295,13 @@ def _valid(tmp_path: Path) -> bytes:
     return path.read_bytes()
 
 
+def _large_truncated(tmp_path: Path) -> bytes:
+    """More than 65535 bytes of data (the library's counts are uint16), cut short."""
+    path = tmp_path / "large.c3d"
+    write_c3d(path, _markers({f"S:M{i}": np.ones((120, 3)) for i in range(50)}, 100.0))
+    return path.read_bytes()[:-2000]
+
+
 def _label_mismatch(tmp_path: Path) -> bytes:
     w = c3d.Writer(point_rate=100.0)
     w.set_point_labels(["S:A", "S:B"])  # two labels for three points
@@ -322,7 +329,8 @@ def _bad_params(tmp_path: Path) -> bytes:
 
 
 MALFORMED = {
-    "truncated data": (lambda t: _valid(t)[:-1800], r"truncated: the data block holds \d+ of the 200 frames 1\.\.200"),
+    "truncated data": (lambda t: _valid(t)[:-1800], r"truncated: the 200 frames 1\.\.200 its header declares need 6400 bytes of data from byte 2048, the file has 4856"),
+    "truncated, large": (_large_truncated, r"truncated: the 120 frames 1\.\.120 its header declares need 96000 bytes of data"),
     "truncated header": (lambda t: _valid(t)[:300], r"not a C3D file \(or truncated\): 300 bytes, shorter than the 512-byte C3D header"),
     "wrong magic": (lambda t: bytes([2, 0x51]) + _valid(t)[2:], r"not a C3D file: header byte 2 is 0x51, a C3D file has 0x50 there"),
     "csv renamed": (lambda t: b"Trajectories\n100\n,,S:A,,\nFrame,Sub Frame,X,Y,Z\n" * 20, r"header byte 2 is 0x72"),

@@ -54,14 +54,12 @@ _HEADER_BYTES = 512
 _MAGIC = 0x50
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 
-# Library warnings that say nothing the sections do not show (no analogs, no descriptions),
-# or that an error says better (a short data block is the "truncated" error).
+# Library warnings that say nothing the sections do not show (no analogs, no descriptions).
 _COVERED_WARNINGS: tuple[str, ...] = (
     "No analog data found in file",
     "No point data found in file",
     "missing parameter POINT:DESCRIPTIONS",
     "missing parameter ANALOG:DESCRIPTIONS",
-    "reached end of file (EOF)",
 )
 
 # What the library raises on a file it cannot parse (asserts on the magic and the counts,
@@ -281,13 +279,18 @@ def read_c3d(path: str | os.PathLike[str]) -> ViconFile:
         n = last - first + 1
         if n < 0:
             raise _error(p, f"the last frame {last} comes before the first frame {first}")
-        used = reader.point_used
-        analogs = reader.analog_used
-        sub = reader.analog_per_frame if analogs else 0
+        # Python ints: the library's counts are numpy uint16, which would wrap in the products below.
+        used = int(reader.point_used)
+        analogs = int(reader.analog_used)
+        sub = int(reader.analog_per_frame) if analogs else 0
         _check_analog_transform(reader, p)
+        # Checked before reading (and allocating): a word is 4 bytes in float storage, else 2.
+        frame_bytes = (4 if reader.point_scale < 0 else 2) * (4 * used + analogs * sub)
+        start = (int(reader.header.data_block) - 1) * _HEADER_BYTES
+        if n * frame_bytes > len(raw) - start:
+            raise _error(p, f"truncated: the {n} frames {first}..{last} its header declares need {n * frame_bytes} bytes of data from byte {start}, the file has {max(0, len(raw) - start)}")
     xyz = np.full((n, used, 3), np.nan)
     analog = np.full((n, analogs, sub), np.nan)
-    got = 0
     with _library_warnings(p), _library_errors(p, "on the data"):
         # islice: the library counts the frames from its own first frame, which differs
         # from the specification's (low word + 65536 * high word) above frame 65535.
@@ -296,13 +299,11 @@ def read_c3d(path: str | os.PathLike[str]) -> ViconFile:
             xyz[k, ok] = points[ok, :3]
             if analogs:
                 analog[k] = samples
-            got = k + 1
-    if got < n:
-        raise _error(p, f"truncated: the data block holds {got} of the {n} frames {first}..{last} its header declares")
     frame = np.arange(first, first + n, dtype=np.int64)
-    sections = _point_sections(reader, xyz, frame, point_rate, p) if used else []
-    if analogs:
-        sections.append(_devices(reader, analog, frame, _rate(reader.analog_rate, "ANALOG:RATE", p), p))
+    with _library_warnings(p), _library_errors(p, "on the labels or units"):
+        sections = _point_sections(reader, xyz, frame, point_rate, p) if used else []
+        if analogs:
+            sections.append(_devices(reader, analog, frame, _rate(reader.analog_rate, "ANALOG:RATE", p), p))
     if not sections:
         raise _error(p, "the file holds no 3D points (POINT:USED 0) and no analog channels (ANALOG:USED 0)")
     return ViconFile(path=p, separator="", sections={s.title: s for s in sections})
