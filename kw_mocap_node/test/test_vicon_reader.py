@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kw_mocap_node.vicon import ViconFormatError, missing_frames, read_vicon_csv
+from kw_mocap_node.vicon import ViconFormatError, missing_frames, read_vicon_csv, read_vicon_text
+from kw_mocap_node.vicon.writer import write_vicon_csv
 
 DATA = Path(__file__).parent / "data"
 
@@ -117,6 +118,30 @@ GOOD_HEAD = "Trajectories\n100\n,,S:A,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n"
         (GOOD_HEAD.replace("X,Y,Z", "X,X,Z") + "1,0,1,2,3\n", 4, 3, "repeated component"),
         (GOOD_HEAD + "1,0,1,2,3\n\n" + GOOD_HEAD + "1,0,1,2,3\n", 8, 1, "second 'Trajectories'"),
         ("Trajectories\n100\n", None, None, "no component row"),
+        # Strict cells: words, out-of-range numbers, quotes, digit groups, a carriage return.
+        (GOOD_HEAD + "1,0,1,inf,3\n2,0,1,2,3\n", 6, 4, "expected a finite number or an empty cell, found 'inf'"),
+        (GOOD_HEAD + "1,0,1,2,3\n2,0,-Infinity,2,3\n", 7, 3, "found '-Infinity'"),
+        (GOOD_HEAD + "1,0,1,2,+NaN\n2,0,1,2,3\n", 6, 5, "found '+NaN'"),
+        (GOOD_HEAD + "1,0,1,2,3\n2,0,1,1e999,3\n", 7, 4, "out of the range of float64, found '1e999'"),
+        (GOOD_HEAD + '1,0,"1",2,3\n', 6, 3, "expected a number or an empty cell, found '\"1\"'"),
+        (GOOD_HEAD + "1,0,1_000,2,3\n", 6, 3, "found '1_000'"),
+        (GOOD_HEAD + "1,0,1,2,3\r2,0,1,2,3\n", 6, 5, "carriage return inside a line"),
+        # Row widths: short rows, a value in the padding, a header wider than the data.
+        (GOOD_HEAD + "1,0,1,2\n2,0,1,2,3\n", 6, 5, "expected 5 cells (as many as the component row), found 4"),
+        (GOOD_HEAD + "1,0,1,2,3,,7\n2,0,1,2,3\n", 6, 7, "beyond the last of the 5 header columns, found '7'"),
+        (GOOD_HEAD.replace(",,S:A,,", ",,S:A,,,S:B,,").replace("X,Y,Z", "X,Y,Z,X,Y,Z").replace(",,mm,mm,mm", ",,mm,mm,mm,mm,mm,mm")
+         + "1,0,1,2,3\n2,0,1,2,3\n", 6, 6, "expected 8 cells (as many as the component row), found 5"),
+        (GOOD_HEAD.replace(",,S:A,,", ",,S:A,,,S:B") + "1,0,1,2,3\n", 3, 6, "a name 'S:B' beyond the last component column (5)"),
+        # A truncated last row, with or without its line end.
+        (GOOD_HEAD + "1,0,1,2,3\n2,0,90", 7, 4, "the file seems truncated: its last row has 3 of the 5 cells"),
+        (GOOD_HEAD + "1,0,1,2,3\n2,0,90\n", 7, 4, "the file seems truncated"),
+        # Frames strictly increase.
+        (GOOD_HEAD + "1,0,1,2,3\n2,0,1,2,3\n2,0,1,2,3\n", 8, 1, "frame 2 sub frame 0 repeats the row before"),
+        (GOOD_HEAD + "1,0,1,2,3\n3,0,1,2,3\n2,0,1,2,3\n", 8, 1, "frame 2 sub frame 0 goes back after frame 3 sub frame 0"),
+        # A header-only section is not a non-Vicon file.
+        (GOOD_HEAD, 1, None, "Trajectories section has no data rows (its header is lines 1-5; line 6 is the end of the file)"),
+        (GOOD_HEAD + "\n" + GOOD_HEAD.replace("Trajectories", "Segments"), 1, None,
+         "Trajectories section has no data rows (its header is lines 1-5; line 6 ends the section)"),
     ],
 )
 def test_malformed_files_name_line_column_and_expectation(
@@ -167,3 +192,125 @@ def test_large_block_equals_values_written(tmp_path: Path) -> None:
     expect[np.repeat(holes, 3, axis=1)] = np.nan
     np.testing.assert_array_equal(tr.values, expect)
     assert sum(g.missing for g in tr.gaps().values()) == int(holes.sum())
+
+
+SPACE_GAPS = GOOD_HEAD + "1,0,1, ,3\n2,0,\t , ,\n3,0,4,5,6\n4,0,  7 ,8,9\n"
+
+
+@pytest.mark.parametrize("block_bytes", [1, 16, 1 << 20])
+def test_whitespace_cells_are_gaps_in_the_gap_report(block_bytes: int) -> None:
+    tr = read_vicon_text(SPACE_GAPS, block_bytes=block_bytes).trajectories
+    np.testing.assert_array_equal(tr.values, np.array([[1, np.nan, 3], [np.nan] * 3, [4, 5, 6], [7, 8, 9]]) * 1e-3)
+    gap = tr.gaps()["S:A"]
+    assert (gap.missing, gap.total, gap.runs) == (2, 4, ((1, 2),))
+
+
+def test_nonfinite_words_when_allowed_nan_is_a_gap_inf_a_value() -> None:
+    text = GOOD_HEAD + "1,0,NaN,inf,3\n2,0,-nan,-Infinity,+INF\n3,0,1,2,3\n"
+    tr = read_vicon_text(text, allow_nonfinite=True).trajectories
+    np.testing.assert_array_equal(tr.values, np.array([[np.nan, np.inf, 3], [np.nan, -np.inf, np.inf], [1, 2, 3]]) * 1e-3)
+    assert tr.gaps()["S:A"].runs == ((1, 2),)  # the nan cells; inf is no gap but a value
+    with pytest.raises(ViconFormatError, match="line 6, column 3: Trajectories: expected a finite number"):
+        read_vicon_text(text)
+
+
+@pytest.mark.parametrize("end", ["", "\n", "\r\n"])
+def test_truncated_last_row_dropped_on_request_and_recorded(tmp_path: Path, end: str) -> None:
+    path = tmp_path / "cut.csv"
+    path.write_bytes((GOOD_HEAD + "1,0,1,2,3\n2,0,4,5,6\n3,0,903.981,1" + end).encode())
+    with pytest.raises(ViconFormatError) as err:
+        read_vicon_csv(path)
+    assert (err.value.line, err.value.column) == (8, 5) and "seems truncated" in str(err.value)
+    vf = read_vicon_csv(path, drop_truncated_last_row=True)
+    assert vf.dropped_rows == {"Trajectories": 8}
+    np.testing.assert_array_equal(vf.trajectories.frame, [1, 2])
+    np.testing.assert_array_equal(vf.trajectories.values, np.array([[1, 2, 3], [4, 5, 6]]) * 1e-3)
+    assert read_vicon_text(GOOD_HEAD + "1,0,1,2,3\n", drop_truncated_last_row=True).dropped_rows == {}
+
+
+def test_short_row_before_a_blank_line_is_no_truncation() -> None:
+    with pytest.raises(ViconFormatError, match="line 7, column 4: Trajectories: expected 5 cells"):
+        read_vicon_text(GOOD_HEAD + "1,0,1,2,3\n2,0,1\n\n", drop_truncated_last_row=True)
+
+
+def test_quoted_header_cells_follow_csv_rules() -> None:
+    text = ('"Trajectories"\n100\n,,"Walker:Hip,L",,,"Walker:""Knee""",,\n"Frame","Sub Frame",X,Y,Z,X,Y,Z\n'
+            ',,mm,mm,mm,mm,"mm",mm\n1,0,1,2,3,4,5,6\n')
+    tr = read_vicon_text(text).trajectories
+    assert list(tr.channels) == ["Walker:Hip,L", 'Walker:"Knee"']
+    assert tr.channel("Hip,L").file_column == 3 and tr.channel('"Knee"').file_column == 6
+    np.testing.assert_array_equal(tr.position('Walker:"Knee"')[0], np.array([4, 5, 6]) * 1e-3)
+
+
+def test_named_item_empty_throughout_is_kept_trailing_empty_names_are_padding() -> None:
+    text = ",,S:A,,,S:B,,,,,\nFrame,Sub Frame,X,Y,Z,X,Y,Z,,,\n,,mm,mm,mm,mm,mm,mm,,,\n"
+    tr = read_vicon_text("Trajectories\n100\n" + text + "1,0,1,2,3,,,,,,\n2,0,1,2,3,,,\n").trajectories
+    assert list(tr.channels) == ["S:A", "S:B"] and tr.values.shape == (2, 6)
+    assert tr.gaps()["S:B"].empty
+
+
+def test_missing_frames_of_a_section_are_its_holes() -> None:
+    rows = [1, 2, 5, 6, 7, 10, 12]
+    tr = read_vicon_text(GOOD_HEAD + "".join(f"{f},0,1,2,3\n" for f in rows)).trajectories
+    expect = np.setdiff1d(np.arange(1, 13), rows)
+    np.testing.assert_array_equal(tr.missing_frames, expect)
+    np.testing.assert_array_equal(missing_frames(tr), expect)
+    assert tr.missing_frames.dtype == np.int64
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in DATA.glob("*.csv")))
+def test_block_size_does_not_change_what_is_read(name: str) -> None:
+    """Blocks of one line, of a few lines and of the whole file read the same sections."""
+    ref = read_vicon_csv(DATA / name)
+    for block_bytes in (1, 37, 200):
+        vf = read_vicon_csv(DATA / name, block_bytes=block_bytes)
+        assert list(vf.sections) == list(ref.sections)
+        for title, sec in ref.sections.items():
+            np.testing.assert_array_equal(vf.sections[title].values, sec.values)
+            np.testing.assert_array_equal(vf.sections[title].frame, sec.frame)
+            np.testing.assert_array_equal(vf.sections[title].sub_frame, sec.sub_frame)
+
+
+def _expected_from_text(path: Path, ncols: int) -> np.ndarray:
+    """The data block of a one-section file parsed cell by cell with Python's float (an
+    independent reference): mm -> m, empty -> NaN."""
+    rows = path.read_text().splitlines()[5:]
+    out = np.full((len(rows), ncols), np.nan)
+    for r, line in enumerate(rows):
+        for c, cell in enumerate(line.split(",")[2:]):
+            if cell:
+                out[r, c] = float(cell) * 1e-3
+    return out
+
+
+@pytest.mark.parametrize("block_bytes", [4096, 1 << 20])
+def test_round_trip_of_a_generated_nexus_file_with_gaps(tmp_path: Path, block_bytes: int) -> None:
+    """writer -> reader, bit for bit, through pyarrow block by block (4 kB: hundreds of blocks)."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    markers = {}
+    for k in range(8):
+        xyz = rng.uniform(-2.0, 2.0, (n, 3)) * rng.choice([1e-3, 1.0, 10.0])
+        for _ in range(3):
+            s = int(rng.integers(0, n))
+            xyz[s:s + int(rng.integers(1, 200))] = np.nan
+        markers[f"{'Walker' if k < 4 else 'Rig'}:M{k}"] = xyz
+    path = tmp_path / "gen.csv"
+    write_vicon_csv(path, 1000.0, markers=markers, first_frame=11, decimals=3)
+    tr = read_vicon_csv(path, block_bytes=block_bytes).trajectories
+    expect = _expected_from_text(path, 24)
+    assert tr.values.shape == expect.shape and tr.values.flags.c_contiguous
+    np.testing.assert_array_equal(tr.values, expect)
+    np.testing.assert_array_equal(tr.frame, np.arange(11, 11 + n))
+    missing = np.isnan(np.stack(list(markers.values()), axis=1)).any(axis=2)
+    for j, (name, gap) in enumerate(tr.gaps().items()):
+        assert gap.missing == int(missing[:, j].sum()), name
+
+
+def test_error_deep_in_a_late_block_names_its_line_and_column(tmp_path: Path) -> None:
+    lines = [f"{k},0,{k}.5,-{k}.25,{k}" for k in range(1, 5001)]
+    lines[4321] = "4322,0,1.5,x,2"
+    path = tmp_path / "late.csv"
+    path.write_text(GOOD_HEAD + "\n".join(lines) + "\n")
+    with pytest.raises(ViconFormatError, match=r"line 4327, column 4: Trajectories: expected a number or an empty cell, found 'x'"):
+        read_vicon_csv(path, block_bytes=2048)

@@ -348,7 +348,7 @@ class _Source:
         self.eof = False
         self.line = 0
         self.read_bytes = 0
-        self._fill(1)
+        self._fill(3)
         if self.buf.startswith(b"\xef\xbb\xbf"):
             self.pos = 3
 
