@@ -136,11 +136,13 @@ def main() -> None:
             wall, cpu = best_time(fn, path, args.repeat)
             mem = memory_in_subprocess(which, path)
             assert mem["rows"] == args.frames, mem
-            times[which] = wall
-            print(f"  {which:8s} {wall:6.3f} s ({cpu:6.3f} s CPU)  {args.frames / wall:9.0f} frames/s  {mb / wall:6.1f} MB/s  "
+            times[which] = (wall, cpu)
+            print(f"  {which:8s} {wall:6.3f} s ({cpu:6.3f} s CPU, {args.frames / cpu:7.0f} frames per CPU s)  "
+                  f"{args.frames / wall:7.0f} frames/s  {mb / wall:6.1f} MB/s  "
                   f"peak RSS {mem['peak'] / size:.2f} x file ({(mem['peak'] - mem['before']) / size:.2f} x for the read, "
                   f"{mem['before'] / 1e6:.0f} MB before)")
-        print(f"  reader / pyarrow time: {times['reader'] / times['pyarrow']:.2f}")
+        print(f"  reader / pyarrow: time {times['reader'][0] / times['pyarrow'][0]:.2f}, "
+              f"CPU time {times['reader'][1] / times['pyarrow'][1]:.2f}")
 
 
 if __name__ == "__main__":
