@@ -604,9 +604,9 @@ class _Reader:
                 break
             buf = src.buf
             nlines = buf.count(b"\n", start, end) + (buf[end - 1] != 10)
-            if rows.n == 0:  # size the arrays from this block's bytes per row
+            if rows.n == 0:  # size the arrays from this block's bytes per row (a row has >= ncols bytes)
                 rest = max(self.size - src.offset - (end - start), 0)
-                rows.reserve(nlines + int(rest * nlines / (end - start) * 1.02) + 1)
+                rows.reserve(nlines + int(min(rest * nlines / (end - start) * 1.02, rest / ncols)) + 1)
             # The common case: the whole block is data rows and pyarrow reads it as it is.
             if parser.parse(rows, memoryview(buf)[start:end], nlines, whole=True):
                 src.consume(end - start, nlines)
