@@ -19,6 +19,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -37,11 +38,14 @@ def main() -> int:
     parser.add_argument("--best-effort", action="store_true")
     parser.add_argument("--transient-local", action="store_true")
     args = parser.parse_args()
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops as SIGINT does
+    # SIGINT and SIGTERM end the loop between two messages, so the count printed is exact.
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stopping.append(signum))
     package, kind, name = args.type.split("/")
     msg_class = getattr(importlib.import_module(f"{package}.{kind}"), name)
 
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("sample_publisher")
     qos = QoSProfile(
         depth=5000,
@@ -52,12 +56,12 @@ def main() -> int:
     sent = 0
     first = None
     try:
-        while publisher.get_subscription_count() < args.wait_subscribers:
+        while publisher.get_subscription_count() < args.wait_subscribers and not stopping:
             rclpy.spin_once(node, timeout_sec=0.05)
         time.sleep(args.settle)
         period = 1.0 / args.rate
         start = time.monotonic()
-        while args.count is None or sent < args.count:
+        while not stopping and (args.count is None or sent < args.count):
             # Absolute schedule, so the rate does not drift with the loop's own cost.
             delay = start + sent * period - time.monotonic()
             if delay > 0:
@@ -66,8 +70,8 @@ def main() -> int:
             first = first or time.monotonic()
             sent += 1
         # Give reliable delivery time to finish before the writer goes away.
-        time.sleep(1.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        time.sleep(0 if stopping else 1.0)
+    except ExternalShutdownException:
         pass
     finally:
         elapsed = time.monotonic() - (first or time.monotonic())

@@ -3,7 +3,7 @@
 <package format="3">
   <name>kw_tools</name>
   <version>0.1.0</version>
-  <description>Tools of the kneed walker stack that belong to no single node: topic introspection (kw_topic), MCAP recording (kw_record) and the launch-free bringup.</description>
+  <description>Tools of the kneed walker stack that belong to no single node: topic introspection (kw_topic), rosbag2 recording and playback (kw_record, kw_play) and the launch-free bringup.</description>
   <maintainer email="maintainers@kneed-walker.invalid">Kneed walker maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

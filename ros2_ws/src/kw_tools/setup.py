@@ -15,12 +15,13 @@ setup(
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
-    description="Topic introspection, MCAP recording and bringup for the kneed walker stack.",
+    description="Topic introspection, rosbag2 recording and playback, and bringup for the kneed walker stack.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "kw_topic = kw_tools.topic:main",
             "kw_record = kw_tools.record:main",
+            "kw_play = kw_tools.play:main",
             "kw_bringup = kw_tools.bringup:main",
         ],
     },

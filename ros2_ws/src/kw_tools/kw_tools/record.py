@@ -423,7 +423,7 @@ def _print_summary(writer: BagWriter, recorder: Recorder | None, reason: str, el
 
 def _format_time(ns: int) -> str:
     stamp = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
-    return f"{stamp:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} ({ns / 1e9:.9f})"
+    return f"{stamp:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} ({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})"
 
 
 def open_bag(path: Path):
