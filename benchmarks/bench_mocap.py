@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from kw_mocap_node.estimation import estimate, relative_error, swing_samples
-from kw_mocap_node.kinematics import differentiate, kinematics_from_file, planar_kinematics
+from kw_mocap_node.kinematics import differentiate, planar_kinematics
 from kw_mocap_node.planar import default_skeleton_map, project
 from kw_mocap_node.synthetic import corrupt, simulate_walk, walk_markers, write_markers, write_synthetic_csv
+from kw_mocap_node.trial import load_trial
 from kw_mocap_node.vicon import read_vicon_csv
 from kw_sim_node.walker.params import WalkerParams
 from kw_sim_node.walker.regressor import base_parameters
@@ -78,7 +79,7 @@ def table(folder: Path, seeds: int = 3) -> None:
             for seed in range(seeds if noise else 1):
                 path = folder / "t.csv"
                 write_synthetic_csv(path, rate=rate, duration=3.0, noise=noise, seed=seed)
-                kin = kinematics_from_file(str(path), cutoff=cutoff)
+                kin = load_trial(str(path), cutoff=cutoff).kin
                 s = swing_samples(kin, margin=0.02 if cutoff is None else max(0.02, 0.5 / cutoff))
                 est = estimate(method, s, kin.rate, ms=p.ms, b1=p.b1, g=p.g)
                 errs.append(relative_error(est.a, a))

@@ -3,12 +3,13 @@
 <package format="3">
   <name>kw_mocap_node</name>
   <version>0.1.0</version>
-  <description>Vicon CSV ingest, sagittal projection, derivatives, replay and parameter estimation for the kneed walker.</description>
+  <description>Vicon CSV and C3D ingest, sagittal projection, derivatives, replay and parameter estimation for the kneed walker.</description>
   <maintainer email="maintainers@kneed-walker.invalid">Kneed walker maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>kw_msgs</exec_depend>
   <exec_depend>kw_sim_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

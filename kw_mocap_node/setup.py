@@ -16,12 +16,13 @@ setup(
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
-    description="Vicon CSV ingest, sagittal projection, derivatives, replay and parameter estimation for the kneed walker.",
+    description="Vicon CSV and C3D ingest, sagittal projection, derivatives, replay and parameter estimation for the kneed walker.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "kw_mocap_node = kw_mocap_node.mocap_node:main",
             "kw_estimate = kw_mocap_node.estimate_cli:main",
+            "kw_mocap_info = kw_mocap_node.info_cli:main",
         ],
     },
 )

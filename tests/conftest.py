@@ -15,6 +15,7 @@ from harness import (  # noqa: E402
     ProcessGroup,
     ShmWatch,
     next_domain_id,
+    remove_left_by,
     ros_environment,
     wait_until,
 )
@@ -50,6 +51,16 @@ def shm_guard(ros_env: dict[str, str]) -> Iterator[None]:
             pytest.fail(f"files left behind in /dev/shm by the test's processes: {watch.leaked()}")
     finally:
         watch.stop()
+
+
+@pytest.fixture
+def crashed_files(shm_guard: None) -> Iterator[set[str]]:
+    """Names of /dev/shm files of processes a test crashed (:func:`harness.crash`); removed once
+    every other process and the test's client have gone (set up before ``processes`` and
+    ``ros_client``, so torn down after them)."""
+    names: set[str] = set()
+    yield names
+    remove_left_by(names)
 
 
 @pytest.fixture

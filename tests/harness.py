@@ -194,6 +194,24 @@ def remove_shm_files(names: Iterable[str]) -> None:
             pass
 
 
+def crash(pid: int) -> set[str]:
+    """SIGKILL process ``pid`` (a crash: no exit handler runs), wait until it is gone, and return
+    the /dev/shm names it had mapped (for :func:`remove_left_by`)."""
+    maps = Path(f"/proc/{pid}/maps").read_text()
+    mine = {line.split("/dev/shm/", 1)[1].split()[0] for line in maps.splitlines() if "/dev/shm/" in line}
+    victim = psutil.Process(pid)
+    victim.kill()
+    victim.wait(10)
+    return mine
+
+
+def remove_left_by(names: set[str]) -> None:
+    """Remove the Fast DDS files of ``names`` (a crashed process's: its creator is dead, so they are
+    garbage; by the time this runs, every other process of the test has gone too)."""
+    remove_shm_files(name for name in fastdds_shm_files()
+                     if name in names or _SHM_BASE.match(name).group(1) in names)
+
+
 # --- node processes -----------------------------------------------------------------------------
 
 

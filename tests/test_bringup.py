@@ -14,7 +14,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from harness import ShmWatch, next_domain_id, remove_shm_files, ros_environment, wait_until
+from harness import ShmWatch, crash, next_domain_id, remove_shm_files, ros_environment, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -69,16 +69,93 @@ def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, pro
     assert (run_dir / "summary.png").stat().st_size > 10_000
 
 
-def test_mocap_replay_profile(processes, tmp_path):
-    export = tmp_path / "trial.csv"
-    made = processes.run("kw_estimate", "synth", str(export), "--rate", "100", "--duration", "2")
+def _lab_export_and_map(processes, tmp_path: Path) -> tuple[Path, Path, list[int]]:
+    """A lab's own export (its marker names, a second subject, gaps, frames 101-110 cut out), the
+    map a user writes for it from kw_mocap_info's template, and the frame numbers in the file."""
+    import yaml
+
+    from kw_mocap_node.planar import default_skeleton_map
+    from kw_mocap_node.synthetic import lab_marker_name, write_lab_export
+
+    export = tmp_path / "lab.csv"
+    write_lab_export(export, rate=100.0, duration=2.0)
+    lines = export.read_text().splitlines(keepends=True)
+    export.write_text("".join(x for x in lines if not (x.split(",", 1)[0].isdigit() and 101 <= int(x.split(",", 1)[0]) <= 110)))
+    frames = [int(x.split(",", 1)[0]) for x in export.read_text().splitlines() if re.match(r"^\d+,", x)]
+    template = tmp_path / "template.yaml"
+    made = processes.run("kw_mocap_info", str(export), "--map-template", str(template))
     assert made.returncode == 0, made.stderr
-    frames = sum(1 for line in export.read_text().splitlines() if re.match(r"^\d+,", line))
+    data = yaml.safe_load(template.read_text())
+
+    def lab(p):
+        return [lab(q) for q in p] if isinstance(p, list) else lab_marker_name(p)
+
+    default = default_skeleton_map()
+    data["plane"].update(left=lab(default.left), right=lab(default.right))
+    data["links"] = {k: [{"upper": lab(d["upper"]), "lower": lab(d["lower"])} for d in v] for k, v in default.links.items()}
+    smap = tmp_path / "map.yaml"
+    smap.write_text(yaml.safe_dump(data))
+    return export, smap, frames
+
+
+def test_mocap_replay_of_a_lab_export_ends_by_itself_having_recorded_every_frame_once(processes, tmp_path):
+    from mcap_ros2.reader import read_ros2_messages
+
+    export, smap, frames = _lab_export_and_map(processes, tmp_path)
     run_dir = tmp_path / "run"
-    result = processes.run("kw_bringup", "mocap-replay", str(export), "--duration", "4", "--run-dir", str(run_dir), timeout=120)
+    # No --duration: the replay ends at the end of its file.
+    result = processes.run("kw_bringup", "mocap-replay", str(export), "--map", str(smap), "--run-dir", str(run_dir),
+                           timeout=180)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    topics = _recorded_topics(run_dir / "recording.mcap")
-    assert topics.get("/mocap/planar") == frames and topics.get("/mocap/joint_states") == frames
+    replay = _summary(run_dir)["replay"]
+    n = len(frames)
+    assert (replay["frames_in_file"], replay["published"], replay["received"], replay["recorded"],
+            replay["recorded_distinct"]) == (n, n, n, n, n), replay
+    assert "10 frame numbers absent from the file, frames 101-110" in replay["report"]
+    assert f"{n} frames in the file, {n} published, {n} received, {n} recorded" in result.stdout
+    recorded = [m.ros_msg.frame_index for m in read_ros2_messages(str(run_dir / "recording.mcap"), topics=["/mocap/planar"])]
+    assert recorded == frames
+    assert _recorded_topics(run_dir / "recording.mcap").get("/mocap/joint_states") == n
+
+
+def test_mocap_replay_refusals_are_on_the_console_and_in_the_exit_code(processes, tmp_path):
+    export, _smap, _frames = _lab_export_and_map(processes, tmp_path)
+    # The default map (the synthetic walker's markers) does not fit a lab's export.
+    run_dir = tmp_path / "default-map"
+    result = processes.run("kw_bringup", "mocap-replay", str(export), "--run-dir", str(run_dir), timeout=120)
+    assert result.returncode == 1, result.stdout[-2000:]
+    assert "kw_mocap_node refused file:=" in result.stderr and "does not fit" in result.stderr
+    knee = next(line for line in result.stderr.splitlines() if "marker 'Walker:KneeOL'" in line)
+    assert "closest present:" in knee and "KW2:KNEE_L_OUT" in knee
+    summary = _summary(run_dir)
+    assert summary["exit_code"] == 1 and summary["replay"]["published"] is None
+    assert "no file replayed: 0 frames in the file, 0 published" in result.stdout
+    # A file that is no export at all.
+    garbage = tmp_path / "garbage.csv"
+    garbage.write_bytes(bytes(range(256)) * 8)
+    result = processes.run("kw_bringup", "mocap-replay", str(garbage), "--run-dir", str(tmp_path / "garbage"), timeout=120)
+    assert result.returncode == 1
+    assert f"cannot replay {garbage}" in result.stderr
+    # A map file that is not there.
+    result = processes.run("kw_bringup", "mocap-replay", str(export), "--map", str(tmp_path / "nope.yaml"),
+                           "--run-dir", str(tmp_path / "nomap"), timeout=120)
+    assert result.returncode == 1 and f"--map: no file {tmp_path / 'nope.yaml'}" in result.stderr
+
+
+def test_a_recorder_that_dies_is_reported_and_the_summary_still_written(crashed_files, processes, tmp_path):
+    run_dir = tmp_path / "run"
+    bringup = processes.start("kw_bringup", "kw_bringup", "sim", "--run-dir", str(run_dir))
+    wait_until(lambda: "steps" in bringup.log() or not bringup.running(), 120.0, "the simulator to come up")
+    recorders = [p for p in psutil.Process(bringup.process.pid).children(recursive=True) if "kw_record" in " ".join(p.cmdline())]
+    assert len(recorders) == 1, bringup.log()
+    crashed_files.update(crash(recorders[0].pid))
+    wait_until(lambda: not bringup.running(), 60.0, "the bringup to stop")
+    assert bringup.stop() == 1
+    log = bringup.log()
+    assert "kw_record died (exit code -9)" in log, log[-3000:]
+    summary = _summary(run_dir)
+    assert summary["exit_code"] == 1 and "steps" in summary
+    assert "Traceback" not in log
 
 
 def test_a_node_that_dies_stops_the_stack_and_is_named(processes, tmp_path):

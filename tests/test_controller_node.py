@@ -8,14 +8,13 @@ heelstrike the other pair is released.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Optional
 
 import pytest
 
-from harness import ProcessGroup, _SHM_BASE, fastdds_shm_files, remove_shm_files, wait_until
+from harness import ProcessGroup, crash, wait_until
 from kw_msgs.msg import ControllerState
 
 INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
@@ -185,31 +184,6 @@ def start_controller(processes: ProcessGroup, *params: str):
     return processes.start("controller", "kw_controller_node", "--ros-args", *params)
 
 
-def kill(proc) -> set[str]:
-    """SIGKILL ``proc`` (a crash: no exit handler runs); return the /dev/shm names it had mapped."""
-    maps = Path(f"/proc/{proc.process.pid}/maps").read_text()
-    mine = {line.split("/dev/shm/", 1)[1].split()[0] for line in maps.splitlines() if "/dev/shm/" in line}
-    proc.process.send_signal(signal.SIGKILL)
-    proc.process.wait(10)
-    return mine
-
-
-def remove_left_by(names: set[str]) -> None:
-    """Remove the Fast DDS files of ``names`` (a killed process's: its creator is dead, so they are
-    garbage; by the time this runs, every other process of the test has gone too)."""
-    remove_shm_files(name for name in fastdds_shm_files()
-                     if name in names or _SHM_BASE.match(name).group(1) in names)
-
-
-@pytest.fixture
-def crashed_files(shm_guard: None) -> Iterator[set[str]]:
-    """Names of /dev/shm files of processes a test killed; removed once every other process and the
-    test's client have gone (set up before ``processes`` and ``ros_client``, so torn down after them)."""
-    names: set[str] = set()
-    yield names
-    remove_left_by(names)
-
-
 @pytest.mark.parametrize("wire", ["serial", "can"])
 def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None:
     """A stride of switch events through the emulated board: the thesis's clutch sequence, the counters,
@@ -329,7 +303,7 @@ def test_link_lost_and_recovered(crashed_files, processes, ros_client, tmp_path)
     watch.until(lambda: watch.state is not None and watch.state.link_up, "the link up")
     watch.arm_and_sync()
 
-    crashed_files.update(kill(emulator))
+    crashed_files.update(crash(emulator.process.pid))
     watch.until(lambda: not watch.state.link_up, "the link reported down")
     s = watch.state
     assert s.fsm_state == ControllerState.LINK_LOST and tuple(s.clutch_engaged) == SAFE

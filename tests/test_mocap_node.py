@@ -16,7 +16,7 @@ from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions
 from kw_sim_node.walker.params import WalkerParams
 from kw_sim_node.walker.regressor import PARAMETER_NAMES, base_parameters
 from kw_mocap_node.estimation import relative_error
-from kw_mocap_node.synthetic import write_synthetic_csv
+from kw_mocap_node.synthetic import write_lab_export, write_synthetic_csv
 
 pytestmark = pytest.mark.ros
 TIMEOUT = 20.0
@@ -109,6 +109,12 @@ def test_replay_parameters_and_estimate(processes, ros_client, tmp_path: Path) -
     assert not res.successful and "rate_factor" in res.reason
     res = set_parameter(ros_client, "file", str(tmp_path / "missing.csv"))
     assert not res.successful and "missing.csv" in res.reason
+    # A lab's export is read in the call, and refused: the default map does not fit it.
+    lab = tmp_path / "lab.csv"
+    write_lab_export(lab)
+    res = set_parameter(ros_client, "file", str(lab))
+    knee = next(line for line in res.reason.splitlines() if "'Walker:KneeOL'" in line)
+    assert not res.successful and "does not fit" in res.reason and "closest present:" in knee and "KW2:KNEE_L_OUT" in knee
     assert node.running()
 
     # As fast as possible: every frame once, in order, the generator's angles.
@@ -117,8 +123,9 @@ def test_replay_parameters_and_estimate(processes, ros_client, tmp_path: Path) -
                           TIMEOUT, "all frames")
     ros_client.spin_for(0.3)
     check_pass(listener, walk, path)
-    wait_until(lambda: f"finished {path}: {walk.time.size} frames published" in node.log(), TIMEOUT, "the end-of-file report")
-    assert "gaps: none" in node.log()
+    n = walk.time.size
+    wait_until(lambda: f"finished {path}: {n} of {n} frames published" in node.log(), TIMEOUT, "the end-of-file report")
+    assert "report: none" in node.log()
 
     # The estimate service over the loaded data: the thesis's LLSE (unfiltered at 100 Hz, noise
     # free: within 1 % like the library's round trip) and the weak-form fit.
@@ -180,3 +187,27 @@ def test_watch_folder_survives_a_malformed_file(processes, ros_client, tmp_path:
     ros_client.spin_for(0.3)
     check_pass(listener, walk, good)
     node.stop_and_check()
+
+
+def test_exit_when_done_ends_after_the_last_frame_or_with_the_reason(processes, ros_client, tmp_path: Path) -> None:
+    path = str(tmp_path / "walk.csv")
+    walk = write_synthetic_csv(path, rate=100.0, duration=1.0)
+    listener = Listener(ros_client)
+    node = processes.start("mocap", "kw_mocap_node", "--ros-args", "-p", "rate_factor:=0.0", "-p", "exit_when_done:=true")
+    ros_client.wait_for_topics(["/mocap/planar", "/mocap/joint_states"], TIMEOUT)
+    listener.matched()
+    assert set_parameter(ros_client, "file", path).successful
+    wait_until(lambda: not node.running(), TIMEOUT, "the node to exit at the end of its file")
+    assert node.process.returncode == 0, node.log()
+    assert f"kw_mocap_node: replayed {path}: {walk.time.size} frames" in node.log()
+    # It waited for its subscribers' acknowledgements: this one has every frame, once, in order.
+    ros_client.spin_for(0.5)
+    assert [m.frame_index for m in listener.planar] == list(range(1, walk.time.size + 1))
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text(open(path).read().replace("\n5,0,", "\n5,0,x", 1))
+    # A start-up file that cannot be read: exit 1 with the reason.
+    failing = processes.start("failing", "kw_mocap_node", "--ros-args", "-p", "exit_when_done:=true", "-p", f"file:={bad}")
+    wait_until(lambda: not failing.running(), TIMEOUT, "the node to exit on its unreadable file")
+    assert failing.process.returncode == 1
+    assert f"kw_mocap_node: cannot replay {bad}: {bad}, line 10, column 3" in failing.log(), failing.log()

@@ -1,10 +1,14 @@
 """``kw_estimate``: estimate the walker's parameters from a Vicon export, or write a synthetic one.
 
-    kw_estimate estimate TRIAL.csv [--map MAP.yaml] [--method llse|bounded|weak] [--ms 0.1] [--b1 0.25]
+    kw_estimate estimate TRIAL.csv|TRIAL.c3d [--map MAP.yaml] [--method llse|bounded|weak] [--ms 0.1] [--b1 0.25]
                 [--cutoff 10] [--margin 0.02] [--phases 0,1] [--slope 0.0504] [--compare PNG]
     kw_estimate synth OUT.csv [--rate 100] [--duration 3] [--noise 0] [--gap-rate 0] [--seed 0]
 
-Exit status 0 on success, 2 on bad input (the message names the file, line, column or option).
+The trial's report (the gaps of each marker, frame numbers absent from the file, a dropped
+truncated row) is printed before the estimate. A lab's own export needs its own skeleton map:
+``kw_mocap_info TRIAL.csv --map-template MAP.yaml`` writes one to fill in. Exit status 0 on
+success, 2 on bad input (the message names the file, line, column, option, or the markers the
+map names that the file lacks).
 """
 from __future__ import annotations
 
@@ -13,9 +17,10 @@ import sys
 from typing import Sequence
 
 from kw_mocap_node.estimation import METHODS, THESIS_FIXED_B1, THESIS_FIXED_MS, compare_swing, estimate, swing_samples
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, kinematics_from_file
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
 from kw_mocap_node.planar import SkeletonMapError
 from kw_mocap_node.synthetic import write_synthetic_csv
+from kw_mocap_node.trial import add_reader_options, load_trial, reader_options
 from kw_mocap_node.vicon.reader import ViconFormatError
 
 
@@ -24,8 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="kw_estimate", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     e = sub.add_parser("estimate", help="estimate parameters from the swing phases of a trial")
-    e.add_argument("csv")
+    e.add_argument("csv", help="the trial: a Vicon CSV export or a C3D file")
     e.add_argument("--map", help="skeleton map YAML (default: the synthetic marker layout)")
+    add_reader_options(e)
     e.add_argument("--method", choices=METHODS, default="llse",
                    help="llse: the thesis's Eq. 4.4; bounded: physical parameters; weak: weak form, robust to noise")
     e.add_argument("--ms", type=float, default=THESIS_FIXED_MS, help="fixed shank mass, kg")
@@ -58,7 +64,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                        plane_rotation=args.plane_rotation)
             print(f"wrote {args.out}: {walk.time.size} frames at {args.rate:g} Hz, {len(walk.events)} events")
             return 0
-        kin = kinematics_from_file(args.csv, args.map, cutoff=args.cutoff or None, slope=args.slope)
+        trial = load_trial(args.csv, args.map, cutoff=args.cutoff or None, slope=args.slope, **reader_options(args))
+        kin = trial.kin
+        for line in trial.report:
+            print(f"{args.csv}: {line}")
         phases = None
         if args.phases:
             try:

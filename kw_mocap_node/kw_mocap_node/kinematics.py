@@ -10,7 +10,9 @@ frame times. With the filter off this is the central difference, exact to O(dt^2
 Velocities jump at the collisions (knee lock, heel strike), so a filter run across one would
 smear the jump into both phases; :func:`differentiate` therefore works on each continuous
 stretch between ``breaks`` separately, and :func:`planar_kinematics` breaks at the events that
-:func:`detect_phases` finds.
+:func:`detect_phases` finds, and at every hole in the frame numbers (frames missing from the
+export altogether, :attr:`PlanarKinematics.holes`): a difference taken across a hole with the
+frame time would be wrong by the hole's length.
 
 Phase detection uses only the angles: the swing pair's knee flexion (thigh minus shank angle)
 rises above ``bend_tol`` and falls back below ``lock_tol`` (the knee lock); in the locked phase
@@ -28,15 +30,7 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from kw_sim_node.joints import LegPair
-from kw_mocap_node.planar import (
-    LINK_INDEX,
-    PlanarData,
-    SkeletonMap,
-    default_skeleton_map,
-    load_skeleton_map,
-    project,
-)
-from kw_mocap_node.vicon.reader import read_vicon_csv
+from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
 DEFAULT_CUTOFF_HZ = 10.0
 """The thesis's low-pass cutoff (section 4.3)."""
@@ -308,6 +302,8 @@ class PlanarKinematics:
     rate: float
     source: str
     cutoff: float | None
+    holes: list[tuple[int, int]]
+    """Inclusive ranges of frame numbers missing from the export (each one splits the derivatives)."""
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -327,7 +323,9 @@ def planar_kinematics(
 ) -> PlanarKinematics:
     """Phases, events and filtered derivatives of projected data (see the module docstring)."""
     phases, events = detect_phases(planar, slope, lock_tol, bend_tol, initial_stance)
-    breaks = [e.index for e in events]
+    after_hole = np.flatnonzero(np.diff(planar.frame) > 1) + 1
+    holes = [(int(planar.frame[i - 1]) + 1, int(planar.frame[i]) - 1) for i in after_hole]
+    breaks = [e.index for e in events] + after_hole.tolist()
     dq, ddq = differentiate(planar.q, planar.rate, cutoff, breaks)
     mq, stance = model_angles(planar, phases)
     mdq, _ = model_angles(planar, phases, dq)
@@ -336,21 +334,5 @@ def planar_kinematics(
         time=planar.time, frame=planar.frame, q=planar.q, dq=dq, ddq=ddq,
         model_q=mq, model_dq=mdq, model_ddq=mddq, stance=stance, phases=phases, events=events,
         plane_rotation=planar.plane_rotation, rate=planar.rate, source=planar.source, cutoff=cutoff,
+        holes=holes,
     )
-
-
-def kinematics_from_file(
-    path: str,
-    skeleton_map: SkeletonMap | str | None = None,
-    cutoff: float | None = DEFAULT_CUTOFF_HZ,
-    slope: float = 0.0504,
-) -> PlanarKinematics:
-    """Read an export, project it with the skeleton map (a file, a map, or the default layout),
-    and return its per-frame kinematics."""
-    if skeleton_map is None:
-        smap = default_skeleton_map()
-    elif isinstance(skeleton_map, SkeletonMap):
-        smap = skeleton_map
-    else:
-        smap = load_skeleton_map(skeleton_map)
-    return planar_kinematics(project(read_vicon_csv(path), smap), cutoff=cutoff, slope=slope)

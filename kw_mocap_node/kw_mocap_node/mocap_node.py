@@ -1,41 +1,58 @@
-"""``kw_mocap_node``: replays Vicon CSV exports on ``/mocap/planar`` and ``/mocap/joint_states``,
-and estimates the walker's parameters over the replayed data (``/mocap/estimate``).
+"""``kw_mocap_node``: replays motion-capture files (Vicon CSV exports, C3D) on ``/mocap/planar``
+and ``/mocap/joint_states``, and estimates the walker's parameters over the replayed data
+(``/mocap/estimate``).
 
 Parameters: the table ``PARAMETERS`` below (docs/reference.md lists it); each is validated when
-set, and a refused value keeps the old one and says why.
+set, and a refused value keeps the old one and says why. A ``file`` set at run time is read,
+fitted to the skeleton map and differentiated inside the set-parameters call, so a file that
+cannot be read or a map that does not fit it is refused with the reason (file, line, column;
+or the missing markers with the closest present), where ``ros2 param set`` or ``kw_bringup``
+shows it.
 
 Every frame of a pass is published exactly once, in order, on both topics (QoS: reliable,
 keep last 1000, see docs/architecture.md); ``header.stamp`` is the pass's start plus the frame's
-time. At the end of a pass the node logs the count of frames and the gaps. A file that cannot
-be read or projected is logged with the reason (file, line, column, what was expected) and
-skipped; the node keeps running. The service works on the last file loaded; its interval is
-given in the capture time of the published stamps.
+time. At the end of a pass the node logs the count of frames and the trial's report (gaps,
+frame numbers absent from the file, a dropped truncated row) and publishes them on
+``/diagnostics`` (status ``kw_mocap_node: replay``); a file that fails is published there at
+level ERROR. A file from the start-up ``file`` parameter or the watch folder that cannot be
+replayed is logged with the reason and skipped; the node keeps running, unless
+``exit_when_done`` is set: then it exits 1 with the reason, or 0 once its last pass is done. The
+service works on the last file loaded; its interval is given in the capture time of the
+published stamps.
 """
 from __future__ import annotations
 
 import math
 import os
 import time
-from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
-from kw_sim_node.node_support import Param, declare_all, spin_node
+from kw_sim_node.node_support import NodeFinished, Param, declare_all, spin_node
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
-from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, default_skeleton_map, load_skeleton_map, project
-from kw_mocap_node.vicon.reader import ViconFormatError, read_vicon_csv
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
+from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, load_skeleton_map
+from kw_mocap_node.trial import Trial, load_trial, resolve_map, without_defaults
+from kw_mocap_node.vicon import ViconFormatError
 
 NODE_NAME = "kw_mocap_node"
 FRAME_ID = "mocap_sagittal"
 STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+REPLAY_STATUS = f"{NODE_NAME}: replay"
+"""Name of the ``/diagnostics`` status published at the end of each pass, or when a file fails."""
+ACK_WAIT_S = 10.0
+"""With ``exit_when_done``, how long the node waits for its subscribers to acknowledge the last frames."""
+LOAD_ERRORS = (ViconFormatError, SkeletonMapError, ValueError, OSError, KeyError)
 TICK_S = 0.002
 """Replay timer period; each tick publishes the frames that are due."""
 BATCH = 50
@@ -44,36 +61,20 @@ WATCH_S = 0.25
 """Watch-folder poll period."""
 
 
-@dataclass
-class Trial:
-    """A loaded export: its kinematics and the lines of its gap report."""
-
-    path: str
-    kin: PlanarKinematics
-    gaps: list[str]
-
-
-def load_trial(path: str, smap: SkeletonMap, cutoff: float | None) -> Trial:
-    """Read, project and differentiate one export (raises ViconFormatError, SkeletonMapError, ValueError, OSError)."""
-    vf = read_vicon_csv(path)
-    kin = planar_kinematics(project(vf, smap), cutoff=cutoff)
-    lines = []
-    for title, reports in vf.gap_summary().items():
-        for name, g in reports.items():
-            runs = ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in g.runs[:8])
-            more = f" (+{len(g.runs) - 8} more)" if len(g.runs) > 8 else ""
-            lines.append(f"{title} {name}: {g.missing} of {g.total} frames missing, frames {runs}{more}")
-    return Trial(path, kin, lines)
-
-
 PARAMETERS = (
-    Param("file", "", "Vicon CSV export to replay (empty: none); setting it starts that file at once"),
-    Param("watch_folder", "", "folder whose new *.csv exports are replayed in order of appearance (empty: none)"),
+    Param("file", "", "Vicon CSV export or C3D file to replay (empty: none); setting it reads the file at once "
+          "(refused with the reason if it cannot be replayed) and starts it"),
+    Param("watch_folder", "", "folder whose new *.csv and *.c3d files are replayed in order of appearance (empty: none)"),
     Param("rate_factor", 1.0, "1: the recorded rate, k: k times faster, 0: as fast as possible", limits=(0.0, 1e6)),
     Param("skeleton_map", "", "skeleton map YAML (empty: the default marker layout)"),
     Param("cutoff", DEFAULT_CUTOFF_HZ, "low-pass cutoff of the derivatives of files loaded from then on, Hz (0: none)",
           limits=(0.0, 1e6)),
     Param("loop", False, "start the file again at its end"),
+    Param("allow_nonfinite", False, "read inf and nan words in a CSV's data as values (default: refuse the file)"),
+    Param("drop_truncated_row", False, "drop a truncated last row of a CSV (a file cut off mid-write) instead of "
+          "refusing the file"),
+    Param("exit_when_done", False, "exit once the last pass ends (code 0), or when a file cannot be replayed "
+          "(code 1, with the reason): for scripted replays such as kw_bringup mocap-replay"),
 )
 
 
@@ -94,11 +95,13 @@ class MocapNode(Node):
         self._smap = self._load_map(self.get_parameter("skeleton_map").value)
         self._pub_planar = self.create_publisher(PlanarMsg, "/mocap/planar", STREAM_QOS)
         self._pub_joints = self.create_publisher(JointState, "/mocap/joint_states", STREAM_QOS)
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_service(EstimateParameters, "/mocap/estimate", self._on_estimate)
 
         self._trial: Optional[Trial] = None   # the file being (or last) replayed
         self._playing = False
-        self._queue: list[str] = []           # files waiting to be replayed
+        self._queue: list[str | Trial] = []   # files waiting to be replayed (a Trial: read and checked already)
+        self._checked: Optional[Trial] = None  # the file the set-parameters call just read
         self._next = 0                        # next frame of the current pass
         self._start_wall = 0.0                # monotonic time of the pass's first frame
         self._start_stamp = 0                 # node clock (ns) at the pass's start
@@ -114,10 +117,20 @@ class MocapNode(Node):
     # --- parameters ---------------------------------------------------------------------------
 
     def _load_map(self, path: str) -> SkeletonMap:
-        return load_skeleton_map(path) if path else default_skeleton_map()
+        return resolve_map(path)
+
+    def _load(self, path: str, smap: SkeletonMap, cutoff: float) -> Trial:
+        """Read, fit and differentiate a file with the reader options in effect (raises LOAD_ERRORS)."""
+        options = without_defaults(allow_nonfinite=self.get_parameter("allow_nonfinite").value,
+                                   drop_truncated_last_row=self.get_parameter("drop_truncated_row").value)
+        trial = load_trial(path, smap, cutoff=cutoff or None, **options)
+        if len(trial.kin) == 0:
+            raise ValueError(f"{path}: no frames")
+        return trial
 
     def _validate(self, params: Sequence[Parameter]) -> SetParametersResult:
         """Refuse a bad value with the reason (the old value stays)."""
+        self._checked = None
         for p in params:
             v = p.value
             reason = None
@@ -126,6 +139,14 @@ class MocapNode(Node):
                     reason = f"parameter {p.name}: expected a finite number >= 0, got {v!r}"
             elif p.name == "file" and v and not os.path.isfile(v):
                 reason = f"parameter file: {v!r} is not a readable file"
+            elif p.name == "file" and v:
+                # The map and cutoff of this same call count; otherwise the ones in effect.
+                given = {q.name: q.value for q in params}
+                try:
+                    smap = self._load_map(given["skeleton_map"]) if "skeleton_map" in given else self._smap
+                    self._checked = self._load(v, smap, given.get("cutoff", self.get_parameter("cutoff").value))
+                except LOAD_ERRORS as exc:
+                    reason = f"parameter file: cannot replay {v}: {exc}"
             elif p.name == "watch_folder" and v and not os.path.isdir(v):
                 reason = f"parameter watch_folder: {v!r} is not a folder"
             elif p.name == "skeleton_map" and v:
@@ -143,7 +164,7 @@ class MocapNode(Node):
             if p.name == "skeleton_map":
                 self._smap = self._load_map(p.value)
             elif p.name == "file" and p.value:
-                self._queue.insert(0, p.value)
+                self._queue.insert(0, self._checked or p.value)
                 self._playing = False  # stop the current pass, start the new file
             elif p.name == "rate_factor" and self._playing:
                 self._restart_clock()
@@ -157,22 +178,44 @@ class MocapNode(Node):
         t_next = float(kin.time[min(self._next, len(kin) - 1)] - kin.time[0])
         self._start_wall = time.monotonic() - (t_next / k if k > 0 else 0.0)
 
-    def _begin(self, path: str) -> None:
-        cutoff = self.get_parameter("cutoff").value or None
-        try:
-            trial = load_trial(path, self._smap, cutoff)
-        except (ViconFormatError, SkeletonMapError, ValueError, OSError, KeyError) as exc:
-            self.get_logger().error(f"cannot replay {path}: {exc}")
-            return
-        if len(trial.kin) == 0:
-            self.get_logger().error(f"cannot replay {path}: no frames")
-            return
+    def _begin(self, item: str | Trial) -> None:
+        """Start replaying a file (read now unless the parameter call read it already)."""
+        if isinstance(item, Trial):
+            trial = item
+        else:
+            try:
+                trial = self._load(item, self._smap, self.get_parameter("cutoff").value)
+            except LOAD_ERRORS as exc:
+                self._failed(item, exc)
+                return
         self._trial = trial
         self._playing = True
         self._start_pass()
         self.get_logger().info(
-            f"replaying {path}: {len(trial.kin)} frames at {trial.kin.rate:g} Hz, plane rotation "
+            f"replaying {trial.path}: {len(trial.kin)} frames at {trial.kin.rate:g} Hz, plane rotation "
             f"{trial.kin.plane_rotation:.4f} rad, {len(trial.kin.events)} events")
+
+    def _failed(self, path: str, exc: Exception) -> None:
+        """A file that cannot be replayed: logged, on /diagnostics, and the end of a scripted run."""
+        reason = f"cannot replay {path}: {exc}"
+        self.get_logger().error(reason)
+        self._publish_status(DiagnosticStatus.ERROR, reason, {"file": path, "frames": "0", "published": "0"})
+        if self.get_parameter("exit_when_done").value:
+            self._wait_for_acks()
+            raise NodeFinished(1, reason)
+
+    def _wait_for_acks(self) -> None:
+        """Before exiting: every subscriber has every frame and status (reliable), or ACK_WAIT passed."""
+        for pub in (self._pub_planar, self._pub_joints, self._pub_diagnostics):
+            if not pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S)):
+                self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged within {ACK_WAIT_S:g} s")
+
+    def _publish_status(self, level: bytes, message: str, values: dict[str, str]) -> None:
+        status = DiagnosticStatus(level=level, name=REPLAY_STATUS, message=message, hardware_id=FRAME_ID,
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diagnostics.publish(array)
 
     def _start_pass(self) -> None:
         self._next = 0
@@ -226,14 +269,21 @@ class MocapNode(Node):
         trial = self._trial
         kin = trial.kin
         nan_frames = int(np.isnan(kin.q[:, :4]).any(axis=1).sum())
-        gaps = "; ".join(trial.gaps) if trial.gaps else "none"
-        self.get_logger().info(
-            f"finished {trial.path}: {self._published} frames published (frames {int(kin.frame[0])}-{int(kin.frame[-1])}), "
-            f"{nan_frames} frames with a link missing; gaps: {gaps}")
+        report = "; ".join(trial.report) if trial.report else "none"
+        message = (f"finished {trial.path}: {self._published} of {len(kin)} frames published (frames "
+                   f"{int(kin.frame[0])}-{int(kin.frame[-1])}), {nan_frames} frames with a link missing; report: {report}")
+        self.get_logger().info(message)
+        self._publish_status(DiagnosticStatus.WARN if trial.report else DiagnosticStatus.OK, message, {
+            "file": trial.path, "frames": str(len(kin)), "published": str(self._published),
+            "first_frame": str(int(kin.frame[0])), "last_frame": str(int(kin.frame[-1])),
+            "frames_with_a_link_missing": str(nan_frames), "report": report})
         if self.get_parameter("loop").value and not self._queue:
             self._start_pass()
-        else:
-            self._playing = False  # the file stays loaded for the service
+            return
+        self._playing = False  # the file stays loaded for the service
+        if self.get_parameter("exit_when_done").value and not self._queue:
+            self._wait_for_acks()
+            raise NodeFinished(0, f"replayed {trial.path}: {self._published} frames")
 
     # --- watch folder -------------------------------------------------------------------------
 
@@ -243,7 +293,7 @@ class MocapNode(Node):
             return
         try:
             entries = [(e.stat().st_mtime_ns, e.name, e.path, e.stat().st_size) for e in os.scandir(folder)
-                       if e.is_file() and e.name.lower().endswith(".csv")]
+                       if e.is_file() and e.name.lower().endswith((".csv", ".c3d"))]
         except OSError as exc:
             self.get_logger().error(f"watch_folder {folder}: {exc}")
             return

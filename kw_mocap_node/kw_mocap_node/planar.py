@@ -41,6 +41,7 @@ gaps, and gaps at the start or end, stay NaN).
 """
 from __future__ import annotations
 
+import difflib
 import math
 import os
 from dataclasses import dataclass, field
@@ -338,6 +339,141 @@ class _Source:
         return out @ self.axes.T
 
 
+def _marker_names(p: Any) -> list[str]:
+    """The marker names in a point definition (segment origins are not markers)."""
+    if isinstance(p, list):
+        return [name for q in p for name in _marker_names(q)]
+    return [p] if isinstance(p, str) else []
+
+
+def map_references(smap: SkeletonMap) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """The markers and the segments a map uses, each with the fields that use it."""
+    markers: dict[str, list[str]] = {}
+    segments: dict[str, list[str]] = {}
+    points = [(f"plane.{key}", getattr(smap, key)) for key in ("left", "right", "hip") if getattr(smap, key) is not None]
+    for name, defs in smap.links.items():
+        for k, d in enumerate(defs):
+            where = f"links.{name}[{k}]"
+            if "segment" in d:
+                segments.setdefault(d["segment"], []).append(where)
+            else:
+                points += [(f"{where}.upper", d["upper"]), (f"{where}.lower", d["lower"])]
+    for where, p in points:
+        for q in p if isinstance(p, list) else [p]:
+            if isinstance(q, Mapping):
+                segments.setdefault(q["segment"], []).append(where)
+        for marker in _marker_names(p):
+            markers.setdefault(marker, []).append(where)
+    return markers, segments
+
+
+def _has_channel(sec: Section | None, name: str) -> bool:
+    if sec is None:
+        return False
+    try:
+        sec.channel(name)
+    except KeyError:
+        return False
+    return True
+
+
+TEMPLATE_PLACEHOLDER = "FILL_IN"
+"""What :func:`skeleton_map_template` writes where it cannot tell the marker."""
+
+
+def closest_names(name: str, present: Sequence[str], n: int = 4) -> list[str]:
+    """The names of ``present`` most like ``name``, compared without subject and case
+    (``Walker:HipOL`` finds ``KW2:HIP_L_OUT``)."""
+    def label(x: str) -> str:
+        return x.rsplit(":", 1)[-1].lower().replace("_", "")
+
+    by_label: dict[str, list[str]] = {}
+    for p in present:
+        by_label.setdefault(label(p), []).append(p)
+    close = difflib.get_close_matches(label(name), list(by_label), n=n, cutoff=0.5)
+    return [p for c in close for p in by_label[c]][:n]
+
+
+def check_map_fits(vf: ViconFile, smap: SkeletonMap) -> None:
+    """SkeletonMapError naming every marker and segment of the map that the export lacks,
+    with the fields that use it and the closest names the export has."""
+    markers, segments = map_references(smap)
+    trajectories = vf.sections.get("Trajectories")
+    segment_sections = [vf.sections[t] for t in ("Segments", "Objects", "Joints") if t in vf.sections]
+    present = sorted(trajectories.channels) if trajectories is not None else []
+    present_segments = sorted({n for sec in segment_sections for n in sec.channels})
+    problems = []
+    for kind, refs, found, names in (
+        ("marker", markers, lambda m: _has_channel(trajectories, m), present),
+        ("segment", segments, lambda m: any(_has_channel(sec, m) for sec in segment_sections), present_segments),
+    ):
+        for name, used_by in refs.items():
+            if found(name):
+                continue
+            fields = ", ".join(dict.fromkeys(used_by))
+            if name == TEMPLATE_PLACEHOLDER:
+                problems.append(f"{fields}: still {TEMPLATE_PLACEHOLDER}; write the {kind} name there")
+                continue
+            close = closest_names(name, names)
+            hint = f"closest present: {', '.join(close)}" if close else f"no similar {kind} in the file"
+            problems.append(f"{kind} {name!r} (used by {fields}): {hint}")
+    if problems:
+        listing = "".join(f"\n  - {p}" for p in problems)
+        subjects = sorted({ch.subject for ch in trajectories.channels.values() if ch.subject}) if trajectories else []
+        raise SkeletonMapError(
+            f"{smap.source} does not fit {vf.path}: {len(problems)} of {len(markers) + len(segments)} names missing"
+            f"{listing}\n  the file's subjects: {', '.join(subjects) or 'none'}; list its markers and write a map "
+            f"for it with: kw_mocap_info {vf.path} --map-template MAP.yaml")
+
+
+def skeleton_map_template(vf: ViconFile) -> str:
+    """A commented skeleton-map YAML for an export: its markers by subject with their gaps, and
+    every field of the map, filled where the file uses the default layout's names, else
+    :data:`TEMPLATE_PLACEHOLDER` (which :func:`check_map_fits` then names)."""
+    import yaml
+
+    trajectories = vf.sections.get("Trajectories")
+    lines = [f"# Skeleton map for {vf.path}", "# (kw_mocap_info --map-template; see the kw_mocap_node.planar docstring for the layout)",
+             "#", "# Markers in the file (Trajectories), with the frames each one misses:"]
+    by_subject: dict[str, list[str]] = {}
+    if trajectories is not None:
+        gaps = trajectories.gaps()
+        for name, ch in trajectories.channels.items():
+            g = gaps[name]
+            by_subject.setdefault(ch.subject or "(no subject)", []).append(
+                f"#     {name}: {g.missing} of {g.total} frames missing" if g.missing else f"#     {name}")
+    if not by_subject:
+        lines.append("#   none: this export has no Trajectories section; use {segment: NAME} links")
+    for subject, entries in by_subject.items():
+        lines.append(f"#   subject {subject}: {len(entries)} markers")
+        lines += entries
+    for title in ("Segments", "Objects"):
+        if title in vf.sections:
+            lines.append(f"# {title}: {', '.join(vf.sections[title].channels)}")
+    subjects = [s for s in by_subject if s != "(no subject)"]
+    guess = default_skeleton_map(subjects[0]) if subjects else None
+    names = set(trajectories.channels) if trajectories is not None else set()
+
+    def fill(p: Any) -> Any:
+        if isinstance(p, list):
+            return [fill(q) for q in p]
+        return p if isinstance(p, str) and p in names else TEMPLATE_PLACEHOLDER
+
+    template = {
+        "vertical": "Z",
+        "plane": {"method": "hip_axis", "left": fill(guess.left) if guess else TEMPLATE_PLACEHOLDER,
+                  "right": fill(guess.right) if guess else TEMPLATE_PLACEHOLDER},
+        "gaps": {"policy": "fill", "max_frames": 5},
+        "links": {name: [{"upper": fill(d["upper"]), "lower": fill(d["lower"])} for d in guess.links[name]] if guess
+                  else [{"upper": TEMPLATE_PLACEHOLDER, "lower": TEMPLATE_PLACEHOLDER}] for name in _REQUIRED_LINKS},
+    }
+    lines += ["#", "# vertical: the global axis pointing up. plane: hip_axis turns the left-minus-right hip direction onto +y.",
+              "# Each link: upper and lower end (a marker, a list of markers averaged, or {segment: NAME});",
+              "# a list of links is averaged (the two outer legs). gaps: leave (NaN) or fill up to max_frames.",
+              yaml.safe_dump(template, sort_keys=False, default_flow_style=None).rstrip()]
+    return "\n".join(lines) + "\n"
+
+
 def _rotz(phi: float) -> np.ndarray:
     c, s = math.cos(phi), math.sin(phi)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -380,7 +516,10 @@ def link_angle(direction: np.ndarray) -> np.ndarray:
 
 
 def project(vf: ViconFile, smap: SkeletonMap) -> PlanarData:
-    """Project an export onto the walking plane and return the link angles per frame."""
+    """Project an export onto the walking plane and return the link angles per frame.
+
+    SkeletonMapError first if the export lacks any name of the map (:func:`check_map_fits`)."""
+    check_map_fits(vf, smap)
     src = _Source(vf, smap)
     phi = _plane_rotation(src, smap)
     flipped = False
@@ -464,12 +603,17 @@ __all__: Sequence[str] = (
     "PlanarData",
     "SkeletonMap",
     "SkeletonMapError",
+    "TEMPLATE_PLACEHOLDER",
+    "check_map_fits",
+    "closest_names",
     "default_skeleton_map",
     "fill_gaps",
     "link_angle",
     "load_skeleton_map",
+    "map_references",
     "pair_angles",
     "project",
     "rotation_about_vertical",
     "skeleton_map_from_mapping",
+    "skeleton_map_template",
 )

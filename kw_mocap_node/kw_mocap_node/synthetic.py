@@ -279,3 +279,30 @@ def write_synthetic_csv(
     markers = corrupt(walk_markers(walk, plane_rotation=plane_rotation), noise, gap_rate, gap_length, seed)
     write_markers(path, rate, markers, decimals=decimals)
     return walk
+
+
+LAB_SUBJECT = "KW2"
+"""Subject name of :func:`write_lab_export` (a lab's own, not the default layout's)."""
+LAB_PARTS = {"Hip": "HIP", "Knee": "KNEE", "Foot": "TOE"}
+LAB_LEGS = {"OL": "L_OUT", "OR": "R_OUT", "IL": "L_IN", "IR": "R_IN"}
+
+
+def lab_marker_name(default_name: str) -> str:
+    """The lab export's name of a default-layout marker, e.g. ``Walker:KneeOL`` -> ``KW2:KNEE_L_OUT``."""
+    label = default_name.split(":", 1)[-1]
+    part, leg = label[:-2], label[-2:]
+    return f"{LAB_SUBJECT}:{LAB_PARTS[part]}_{LAB_LEGS[leg]}"
+
+
+def write_lab_export(
+    path: str | os.PathLike[str], rate: float = 100.0, duration: float = 2.0, gap_rate: float = 0.01, seed: int = 0,
+) -> SimulatedWalk:
+    """A Nexus export as a lab writes one: the walker's markers under the lab's own names
+    (:func:`lab_marker_name`), a second subject (a static calibration wand of five markers, listed
+    first), and gaps; the default skeleton map does not fit it. Returns the walk."""
+    walk = simulate_walk(duration=duration, rate=rate)
+    walker = {lab_marker_name(k): v for k, v in walk_markers(walk).items()}
+    n = walk.time.size
+    wand = {f"Wand:W{i}": np.tile([0.1 * i, 2.0, 0.0], (n, 1)) for i in range(1, 6)}
+    write_markers(path, rate, corrupt({**wand, **walker}, gap_rate=gap_rate, seed=seed))
+    return walk

@@ -16,7 +16,7 @@ from kw_mocap_node.estimation import (
     relative_error,
     swing_samples,
 )
-from kw_mocap_node.kinematics import kinematics_from_file
+from kw_mocap_node.trial import load_trial
 from kw_mocap_node.synthetic import simulate_walk, write_synthetic_csv
 
 P = WalkerParams()
@@ -59,12 +59,12 @@ def test_pipeline_from_noise_free_csv_within_one_percent(tmp_path: Path) -> None
     """100 Hz, no filter, 20 ms trimmed at each collision: well within 1 %."""
     path = tmp_path / "walk.csv"
     write_synthetic_csv(path, rate=100.0, duration=3.0)
-    kin = kinematics_from_file(str(path), cutoff=None)
+    kin = load_trial(str(path), cutoff=None).kin
     est = estimate_llse(swing_samples(kin, margin=0.02), ms=P.ms, b1=P.b1, g=P.g)
     err = relative_error(est.a, base_parameters(P))
     assert err < 0.01
     # The thesis's 10 Hz filter at 100 Hz smears the short swing phases: far worse.
-    kin10 = kinematics_from_file(str(path), cutoff=10.0)
+    kin10 = load_trial(str(path), cutoff=10.0).kin
     err10 = relative_error(estimate_llse(swing_samples(kin10, margin=0.02), ms=P.ms, b1=P.b1, g=P.g).a, base_parameters(P))
     assert err10 > 10 * err
 
@@ -74,7 +74,7 @@ def test_error_grows_with_noise_and_bounded_stays_physical(tmp_path: Path) -> No
     for noise in (0.0, 1e-5, 1e-4):
         path = tmp_path / f"n{noise}.csv"
         write_synthetic_csv(path, rate=200.0, duration=3.0, noise=noise, seed=1)
-        kin = kinematics_from_file(str(path), cutoff=40.0)
+        kin = load_trial(str(path), cutoff=40.0).kin
         s = swing_samples(kin, margin=0.05)
         errs.append(relative_error(estimate_llse(s, ms=P.ms, b1=P.b1, g=P.g).a, base_parameters(P)))
         b = estimate_bounded(s, ms=P.ms, b1=P.b1, g=P.g)
@@ -85,7 +85,7 @@ def test_error_grows_with_noise_and_bounded_stays_physical(tmp_path: Path) -> No
 def test_swing_comparison_and_plot(tmp_path: Path) -> None:
     path = tmp_path / "walk.csv"
     write_synthetic_csv(path, rate=200.0, duration=1.0)
-    kin = kinematics_from_file(str(path), cutoff=None)
+    kin = load_trial(str(path), cutoff=None).kin
     cmp = compare_swing(kin, 0, P)
     assert (cmp.rms < 1e-3).all()
     assert cmp.simulated_duration == pytest.approx(cmp.measured_duration, abs=2.5 / kin.rate)
@@ -148,7 +148,7 @@ def test_weak_estimate_grows_smoothly_with_noise_where_llse_collapses(tmp_path: 
     for noise in (0.0, 1e-4, 5e-4, 1e-3):
         path = tmp_path / f"n{noise}.csv"
         write_synthetic_csv(path, rate=200.0, duration=3.0, noise=noise, seed=2)
-        kin = kinematics_from_file(str(path), cutoff=None)
+        kin = load_trial(str(path), cutoff=None).kin
         s = swing_samples(kin, margin=0.02)
         est = estimate_weak(s, kin.rate, ms=P.ms, b1=P.b1, g=P.g)
         assert est.method == "weak" and (est.parameters > 0).all()
@@ -197,7 +197,7 @@ def test_estimate_dispatches_by_name_and_names_the_library_parameters(walk) -> N
 def test_swing_comparison_starts_a_seemingly_hyperextended_knee_straight(tmp_path: Path) -> None:
     path = tmp_path / "walk.csv"
     write_synthetic_csv(path, rate=200.0, duration=1.0)
-    kin = kinematics_from_file(str(path), cutoff=None)
+    kin = load_trial(str(path), cutoff=None).kin
     start = kin.swing_phases()[0].start
     kin.model_q[start, 2] = kin.model_q[start, 1] + 1e-5  # as marker noise may show it
     cmp = compare_swing(kin, 0, P)

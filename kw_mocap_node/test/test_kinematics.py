@@ -11,11 +11,11 @@ from kw_mocap_node.kinematics import (
     HEEL_STRIKE,
     KNEE_LOCK,
     differentiate,
-    kinematics_from_file,
     lowpass,
     resample,
 )
 from kw_mocap_node.synthetic import simulate_walk, write_synthetic_csv
+from kw_mocap_node.trial import load_trial
 
 
 def test_central_differences_match_analytic_derivatives() -> None:
@@ -79,7 +79,7 @@ def trial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
 
 def test_events_and_model_angles_match_the_simulation(trial: tuple[Path, object]) -> None:
     path, walk = trial
-    kin = kinematics_from_file(str(path), cutoff=None)
+    kin = load_trial(str(path), cutoff=None).kin
     assert kin.plane_rotation == pytest.approx(0.2822, abs=1e-8)
     sim_events = [(t, k) for t, k in walk.events]
     assert [e.kind for e in kin.events] == [KNEE_LOCK if k == "knee_strike" else HEEL_STRIKE for _, k in sim_events]

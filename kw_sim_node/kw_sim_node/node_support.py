@@ -128,12 +128,24 @@ class Inbox(Generic[T]):
                 self._node.get_logger().error(f"handling {item!r} failed: {type(exc).__name__}: {exc}")
 
 
+class NodeFinished(Exception):
+    """Raised by a node's callback to end :func:`spin_node` with ``code`` (a scripted run is done,
+    or failed); ``message`` is printed, on stderr when ``code`` is not 0."""
+
+    def __init__(self, code: int, message: str) -> None:
+        """The exit code and the line to print."""
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
 def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
     """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
 
     0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter, was
     given a parameter it does not declare (:func:`check_overrides`), or could not open its wire
-    (the reason is printed on stderr, naming the parameter). ``node.close()`` is called if it exists.
+    (the reason is printed on stderr, naming the parameter); the code of a :class:`NodeFinished`
+    that a callback raised. ``node.close()`` is called if it exists.
     """
     rclpy.init(args=args)
     node: Optional[Node] = None
@@ -146,6 +158,9 @@ def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = N
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except NodeFinished as finished:
+        print(f"{name}: {finished.message}", file=sys.stderr if finished.code else sys.stdout, flush=True)
+        code = finished.code
     except (RCLError, RuntimeError):
         # SIGINT shuts the context down while a callback may still be publishing, or while the
         # executor takes a message (rclpy then raises RCLError or a RuntimeError from its

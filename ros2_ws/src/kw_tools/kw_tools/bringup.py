@@ -3,7 +3,7 @@
     kw_bringup sim [--duration S]                 the simulator alone, passive knees
     kw_bringup hil-serial [--duration S]          simulator (clutch knees) + board emulator + controller, serial link
     kw_bringup hil-can [--duration S]             the same over CAN (python-can's serial interface on a socat pty pair)
-    kw_bringup mocap-replay FILE                  replay a Vicon export on /mocap/*
+    kw_bringup mocap-replay FILE [--map MAP.yaml] replay a Vicon CSV or C3D file on /mocap/*, to its end
     kw_bringup robot-serial PORT                  the controller on the real robot's board, serial
     kw_bringup robot-can INTERFACE                the controller on the real robot's board, CAN (socketcan)
 
@@ -11,9 +11,15 @@ Every node runs as its own process in one ROS domain (``--domain-id``, default: 
 0) with DDS discovery on this host (``--discovery SUBNET`` to reach other hosts). The script waits
 for each node's topics (``--timeout``), prints a one-line status (steps, falls, controller state,
 latency), and stops everything cleanly on Ctrl-C, at the end of ``--duration``, or when a node
-dies (then it exits 1, naming the node and its log). Each run leaves a folder (``--run-dir``,
-default ``runs/<time>-<profile>``) with one log per node, an MCAP recording of every topic (unless
-``--no-record``), and ``summary.json`` + ``summary.png``.
+dies or refuses its input (then it exits 1, with the node's reason and the end of its log on the
+console). A replay ends by itself at the end of its file; a lab's own export needs its own
+skeleton map (``kw_mocap_info FILE --map-template MAP.yaml`` writes one to fill in), else the
+node's refusal names the markers it misses. Each run leaves a folder (``--run-dir``, default
+``runs/<time>-<profile>``) with one log per node, an MCAP recording of every topic (unless
+``--no-record``), and ``summary.json`` + ``summary.png``; the summary is written whatever
+happened, with what is known, and says what the profile is for: steps and falls of a walk,
+frames in the file, published, received and recorded of a replay (the bringup exits 1 if the
+recording lost or repeated a frame).
 """
 from __future__ import annotations
 
@@ -30,6 +36,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
+
+from kw_mocap_node.trial import add_reader_options
 
 # How long a stopped node gets to exit on SIGINT before it is killed (s).
 STOP_TIMEOUT = 10.0
@@ -54,6 +62,10 @@ class NodeSpec:
     # Parameters set through the node's parameter service once it is up and its topics have
     # subscribers (the recorder), e.g. the file a replay starts with: nothing is published unseen.
     late_parameters: dict[str, str] = field(default_factory=dict)
+    # A node whose exit with code 0 ends the run (a replay at the end of its file).
+    ends_run: bool = False
+    # Topics the recorder must have subscribed to before the late parameters are set.
+    streams: tuple[str, ...] = ()
 
     def argv(self) -> list[str]:
         """The command line, with the node's ROS parameters."""
@@ -107,7 +119,15 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
         export = Path(args.target).resolve()
         if not export.is_file():
             raise BringupError(f"mocap-replay: no file {export}")
-        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", late_parameters={"file": str(export)})], helpers
+        params = {"exit_when_done": "true", "allow_nonfinite": str(args.allow_nonfinite).lower(),
+                  "drop_truncated_row": str(args.drop_truncated_row).lower()}
+        if args.map is not None:
+            if not args.map.is_file():
+                raise BringupError(f"mocap-replay: --map: no file {args.map}")
+            params["skeleton_map"] = str(args.map.resolve())
+        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", params,
+                         late_parameters={"file": str(export)}, ends_run=True,
+                         streams=("/mocap/planar", "/mocap/joint_states"))], helpers
     # On the robot a wire that cannot be opened ends the bringup at once, with the controller's reason.
     if args.profile == "robot-serial":
         return [_controller({"board": "serial", "serial_port": args.target, "exit_on_wire_error": "true"})], helpers
@@ -168,10 +188,14 @@ class Process:
 class Monitor:
     """The bringup's own node: readiness of topics, and the live figures of the status line."""
 
-    def __init__(self) -> None:
-        """Create a hidden node subscribed to the light topics (events, controller state)."""
+    def __init__(self, replay: bool = False) -> None:
+        """Create a hidden node subscribed to the light topics (events, controller state), and
+        with ``replay`` to the replay's frames and its status on /diagnostics."""
         import rclpy
-        from kw_msgs.msg import ControllerState, GaitEvent
+        from diagnostic_msgs.msg import DiagnosticArray
+        from kw_msgs.msg import ControllerState, GaitEvent, PlanarKinematics
+
+        from kw_mocap_node.mocap_node import REPLAY_STATUS
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
@@ -188,6 +212,20 @@ class Monitor:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(GaitEvent, "/walker/events", self._on_event, deep)
         self.node.create_subscription(ControllerState, "/controller/state", self._on_controller, latched)
+        self.replay_frames: list[int] = []        # frame_index of each /mocap/planar message received
+        self.replay_status: dict[str, str] = {}   # the last replay status on /diagnostics, its values
+        self.replay_status_name = REPLAY_STATUS
+        if replay:
+            self.node.create_subscription(PlanarKinematics, "/mocap/planar", self._on_planar, deep)
+            self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
+
+    def _on_planar(self, msg) -> None:
+        self.replay_frames.append(msg.frame_index)
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.name == self.replay_status_name:
+                self.replay_status = {"message": status.message, **{kv.key: kv.value for kv in status.values}}
 
     def _on_event(self, msg) -> None:
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -266,8 +304,10 @@ class Monitor:
             raise BringupError(f"kw_controller_node refused to arm: {future.result().message}")
         return future.result().message
 
-    def status(self, elapsed: float) -> str:
+    def status(self, elapsed: float, profile: str) -> str:
         """The one-line status."""
+        if profile == "mocap-replay":
+            return f"t {elapsed:6.1f} s | frames received {len(self.replay_frames)}"
         parts = [f"t {elapsed:6.1f} s", f"steps {len(self.heel_times):4d}", f"falls {len(self.falls)}"]
         if self.controller is not None:
             c = self.controller
@@ -292,12 +332,31 @@ def model_step_period() -> float:
     return fixed_point(preset("default"), SimConfig()).period
 
 
+def recorded_replay_frames(recording: Path) -> list[int]:
+    """frame_index of every /mocap/planar message in a recording, in the order written."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    return [m.ros_msg.frame_index for m in read_ros2_messages(str(recording), topics=["/mocap/planar"])]
+
+
 def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, recording: Optional[Path]) -> dict:
-    """The run's summary: steps, falls, step period against the model, controller latency."""
+    """The run's summary, with what is known: the profile's own figures (steps, falls and step
+    period of a walk; frames of a replay), the controller's, and the recording's. A recording
+    that cannot be read is said in ``recording_error``, never raised."""
     import numpy as np
 
-    summary: dict = {"profile": profile, "wall_time_s": round(elapsed, 3), "run_dir": str(run_dir),
-                     "steps": len(monitor.heel_times), "falls": len(monitor.falls), "fall_reasons": monitor.falls}
+    summary: dict = {"profile": profile, "wall_time_s": round(elapsed, 3), "run_dir": str(run_dir)}
+    if profile == "mocap-replay":
+        status = monitor.replay_status
+        received = monitor.replay_frames
+        summary["replay"] = {
+            "file": status.get("file"), "frames_in_file": int(status["frames"]) if "frames" in status else None,
+            "published": int(status["published"]) if "published" in status else None,
+            "received": len(received), "received_distinct": len(set(received)),
+            "report": status.get("report") or status.get("message"),
+        }
+    else:
+        summary.update(steps=len(monitor.heel_times), falls=len(monitor.falls), fall_reasons=monitor.falls)
     if profile in ("sim", "hil-serial", "hil-can"):
         periods = np.diff(monitor.heel_times)
         summary["step_period_s"] = float(np.mean(periods)) if periods.size else None
@@ -312,10 +371,33 @@ def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, rec
             "latency_median_ms": float(np.median(lat) * 1e3) if lat.size else None,
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
         }
-    if recording is not None and recording.exists():
+    if recording is not None:
         summary["recording"] = str(recording)
-        summary["plot"] = str(plot_recording(recording, run_dir / "summary.png"))
+        try:
+            if not recording.exists():
+                raise OSError("the recorder wrote no file")
+            if profile == "mocap-replay":
+                frames = recorded_replay_frames(recording)
+                summary["replay"].update(recorded=len(frames), recorded_distinct=len(set(frames)))
+            summary["plot"] = str(plot_recording(recording, run_dir / "summary.png"))
+        except Exception as exc:  # noqa: BLE001 - a broken recording is reported, the summary still written
+            summary["recording_error"] = f"{type(exc).__name__}: {exc}"
     return summary
+
+
+def replay_problem(summary: dict) -> Optional[str]:
+    """What went wrong with a replay's frames (none published, some lost or repeated), or None."""
+    replay = summary.get("replay")
+    if replay is None:
+        return None
+    if not replay["published"]:
+        return "no frame was published"
+    if replay["published"] != replay["frames_in_file"]:
+        return f"{replay['published']} of the file's {replay['frames_in_file']} frames were published"
+    if "recorded" in replay and not replay["recorded"] == replay["recorded_distinct"] == replay["published"]:
+        return (f"the recording holds {replay['recorded']} /mocap/planar messages ({replay['recorded_distinct']} distinct "
+                f"frames) for {replay['published']} published")
+    return None
 
 
 def plot_recording(recording: Path, out: Path) -> Path:
@@ -357,7 +439,16 @@ def plot_recording(recording: Path, out: Path) -> Path:
 
 def format_summary(summary: dict) -> str:
     """The summary as the few lines printed at the end."""
-    lines = [f"{summary['profile']}: {summary['steps']} steps, {summary['falls']} falls in {summary['wall_time_s']:.1f} s"]
+    replay = summary.get("replay")
+    if replay is not None:
+        recorded = f", {replay['recorded']} recorded" if "recorded" in replay else ""
+        lines = [f"{summary['profile']}: {replay['file'] or 'no file replayed'}: {replay['frames_in_file'] or 0} frames in the "
+                 f"file, {replay['published'] or 0} published, {replay['received']} received{recorded} in "
+                 f"{summary['wall_time_s']:.1f} s"]
+        if replay["report"]:
+            lines.append(f"report: {replay['report']}")
+    else:
+        lines = [f"{summary['profile']}: {summary['steps']} steps, {summary['falls']} falls in {summary['wall_time_s']:.1f} s"]
     if summary.get("step_period_s") is not None:
         lines.append(f"step period {summary['step_period_s']:.6f} s, model fixed point {summary['model_step_period_s']:.6f} s "
                      f"({summary['step_period_error'] * 100:+.3f} %)")
@@ -366,6 +457,8 @@ def format_summary(summary: dict) -> str:
         lat = (f"latency median {ctrl['latency_median_ms']:.3f} ms, p99 {ctrl['latency_p99_ms']:.3f} ms"
                if ctrl["latency_median_ms"] is not None else "no latency measured")
         lines.append(f"controller: {ctrl['steps']} steps, {ctrl['faults']} faults, {ctrl['bad_frames']} bad frames, {lat}")
+    if "recording_error" in summary:
+        lines.append(f"recording {summary['recording']}: cannot be read: {summary['recording_error']}")
     lines.append(f"run folder: {summary['run_dir']}")
     return "\n".join(lines)
 
@@ -399,7 +492,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, request_stop)
     processes: list[Process] = []
     helpers: list[subprocess.Popen] = []
-    monitor = Monitor()
+    monitor = Monitor(replay=args.profile == "mocap-replay")
     recording = None if args.no_record else run_dir / "recording.mcap"
     code = 0
     start = time.monotonic()
@@ -429,22 +522,29 @@ def run(args: argparse.Namespace) -> int:
             if spec.late_parameters:
                 if recording is not None:
                     deadline = time.monotonic() + args.timeout
-                    while not monitor.has_subscriber(spec.ready_topic):
-                        if time.monotonic() > deadline:
-                            raise BringupError(f"the recorder did not subscribe to {spec.ready_topic} within {args.timeout:g} s")
-                        monitor.spin(0.05)
+                    for topic in spec.streams:
+                        while not monitor.has_subscriber(topic):
+                            if time.monotonic() > deadline:
+                                raise BringupError(f"the recorder did not subscribe to {topic} within {args.timeout:g} s")
+                            monitor.spin(0.05)
                 monitor.set_parameters(spec.name, spec.late_parameters, args.timeout)
         start = time.monotonic()
         last_status = 0.0
         interactive = sys.stdout.isatty()
-        while not stop_requested and (args.duration is None or time.monotonic() - start < args.duration):
+        done = False
+        while not done and not stop_requested and (args.duration is None or time.monotonic() - start < args.duration):
             monitor.spin(0.05)
             for proc in processes:
-                if not proc.alive():
-                    raise BringupError(proc.ended("died"))
+                if proc.alive():
+                    continue
+                if proc.spec.ends_run and proc.popen.returncode == 0:
+                    print(f"\n[bringup] {proc.spec.name} is done", flush=True)
+                    done = True
+                else:
+                    raise BringupError(proc.ended("failed" if proc.spec.ends_run else "died"))
             now = time.monotonic()
             if now - last_status >= (STATUS_PERIOD if interactive else 5.0):
-                line = monitor.status(now - start)
+                line = monitor.status(now - start, args.profile)
                 print(f"\r{line}" if interactive else line, end="" if interactive else "\n", flush=True)
                 last_status = now
         if interactive:
@@ -466,6 +566,13 @@ def run(args: argparse.Namespace) -> int:
         helper.wait(5)
     summary = summarise(monitor, args.profile, elapsed, run_dir, recording)
     monitor.close()
+    problem = replay_problem(summary) if code == 0 else None
+    if problem is not None:
+        print(f"[bringup] error: {problem}", file=sys.stderr, flush=True)
+        code = 1
+    if "recording_error" in summary:
+        code = 1
+    summary["exit_code"] = code
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(format_summary(summary), flush=True)
     return code
@@ -476,7 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kw_bringup", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     parser.add_argument("profile", choices=["sim", "hil-serial", "hil-can", "mocap-replay", "robot-serial", "robot-can"])
-    parser.add_argument("target", nargs="?", help="mocap-replay: the Vicon CSV; robot-serial: the port; robot-can: the interface")
+    parser.add_argument("target", nargs="?", help="mocap-replay: the Vicon CSV or C3D file; robot-serial: the port; robot-can: the interface")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many s (default: run until Ctrl-C)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
                         help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID or 0)")
@@ -485,6 +592,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="an extra node parameter, e.g. kw_sim_node:real_time_factor:=2.0 (repeatable)")
     parser.add_argument("--no-record", action="store_true", help="do not record the topics")
+    parser.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
+                        help="mocap-replay: the file's skeleton map (default: the synthetic walker's markers; "
+                             "kw_mocap_info FILE --map-template MAP.yaml writes one to fill in)")
+    add_reader_options(parser)
     arming = parser.add_mutually_exclusive_group()
     arming.add_argument("--arm", action="store_true", help="arm the controller once its board link is up "
                         "(default in hil-serial and hil-can; it walks from the next heel strike)")

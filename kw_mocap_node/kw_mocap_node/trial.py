@@ -1,0 +1,111 @@
+"""A trial: one capture file (Vicon CSV or C3D) read, fitted to a skeleton map, projected onto the
+walking plane and differentiated, with the report of what the data lacked.
+
+Every command that derives or estimates (the replay node, ``kw_estimate``, ``kw_mocap_info``)
+loads its file through :func:`load_trial`, takes the reader's options the same way
+(:func:`add_reader_options`), and shows :attr:`Trial.report`: the gaps of each item, the frame
+numbers missing from the file (holes, across which no derivative is taken), and a truncated
+last row that the reader was told to drop. Nothing the file lacked goes unsaid.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
+from kw_mocap_node.planar import SkeletonMap, default_skeleton_map, load_skeleton_map, project
+from kw_mocap_node.vicon import ViconFile, missing_frames, read_capture
+
+RUNS_SHOWN = 8
+"""Gap runs listed per marker in a report line (the count of the others follows)."""
+
+
+@dataclass
+class Trial:
+    """A loaded trial: the file as read, its kinematics, and the lines of its report."""
+
+    path: str
+    capture: ViconFile
+    kin: PlanarKinematics
+    report: list[str]
+
+
+def _ranges(runs: list[tuple[int, int]] | tuple[tuple[int, int], ...]) -> str:
+    shown = ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in runs[:RUNS_SHOWN])
+    return shown + (f" (+{len(runs) - RUNS_SHOWN} more)" if len(runs) > RUNS_SHOWN else "")
+
+
+def _frame_runs(frames: Any) -> list[tuple[int, int]]:
+    """Inclusive ranges of consecutive frame numbers."""
+    runs: list[tuple[int, int]] = []
+    for f in (int(x) for x in frames):
+        if runs and f == runs[-1][1] + 1:
+            runs[-1] = (runs[-1][0], f)
+        else:
+            runs.append((f, f))
+    return runs
+
+
+def capture_report(capture: ViconFile) -> list[str]:
+    """One line per item with gaps, per section with holes in its frame numbers, per dropped row."""
+    lines = []
+    for title, reports in capture.gap_summary().items():
+        for name, g in reports.items():
+            lines.append(f"{title} {name}: {g.missing} of {g.total} frames missing, frames {_ranges(g.runs)}")
+    for title, sec in capture.sections.items():
+        holes = missing_frames(sec)
+        if holes.size:
+            lines.append(f"{title}: {holes.size} frame numbers absent from the file, frames {_ranges(_frame_runs(holes))}; "
+                         f"the derivatives restart after each hole")
+    for title, line in capture.dropped_rows.items():
+        lines.append(f"{title}: the truncated last row (line {line}) was dropped")
+    return lines
+
+
+def add_reader_options(parser: argparse.ArgumentParser) -> None:
+    """The reader's options, as every command that reads a capture file takes them."""
+    parser.add_argument("--allow-nonfinite", action="store_true",
+                        help="read inf and nan words in the data as values (default: an error with line and column)")
+    parser.add_argument("--drop-truncated-row", action="store_true",
+                        help="drop a truncated last row (a file cut off mid-write) instead of refusing the file")
+
+
+def reader_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword options of :func:`kw_mocap_node.vicon.read_capture` from parsed arguments:
+    only those given (a C3D file takes none, and says so if given one)."""
+    return without_defaults(allow_nonfinite=args.allow_nonfinite, drop_truncated_last_row=args.drop_truncated_row)
+
+
+def without_defaults(**options: bool) -> dict[str, bool]:
+    """The reader's boolean options that are switched on (all are off by default)."""
+    return {name: True for name, on in options.items() if on}
+
+
+def resolve_map(skeleton_map: SkeletonMap | str | os.PathLike[str] | None) -> SkeletonMap:
+    """A map given as a map, a YAML file, or None (the synthetic walker's default layout)."""
+    if skeleton_map is None or skeleton_map == "":
+        return default_skeleton_map()
+    if isinstance(skeleton_map, SkeletonMap):
+        return skeleton_map
+    return load_skeleton_map(skeleton_map)
+
+
+def load_trial(
+    path: str | os.PathLike[str],
+    skeleton_map: SkeletonMap | str | os.PathLike[str] | None = None,
+    cutoff: float | None = DEFAULT_CUTOFF_HZ,
+    slope: float = 0.0504,
+    **reader_options: Any,
+) -> Trial:
+    """Read, fit, project and differentiate one capture file.
+
+    ``reader_options`` go to the reader (:func:`kw_mocap_node.vicon.read_capture`). Raises
+    ViconFormatError (the file), SkeletonMapError (the map, or a map that does not fit the
+    file: every missing marker with the closest present), ValueError, OSError.
+    """
+    p = os.fspath(path)
+    capture = read_capture(p, **reader_options)
+    kin = planar_kinematics(project(capture, resolve_map(skeleton_map)), cutoff=cutoff, slope=slope)
+    return Trial(p, capture, kin, capture_report(capture))
