@@ -25,8 +25,10 @@ NODES = [  # (console script, module with PARAMETERS)
 TOOLS = [  # (command, module with build_parser)
     ("kw_walker", "kw_sim_node.walker.cli"),
     ("kw_estimate", "kw_mocap_node.estimate_cli"),
+    ("kw_mocap_info", "kw_mocap_node.info_cli"),
     ("kw_topic", "kw_tools.topic"),
     ("kw_record", "kw_tools.record"),
+    ("kw_play", "kw_tools.play"),
     ("kw_bringup", "kw_tools.bringup"),
 ]
 

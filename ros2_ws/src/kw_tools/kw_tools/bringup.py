@@ -43,6 +43,7 @@ from kw_mocap_node.trial import add_reader_options
 STOP_TIMEOUT = 10.0
 STATUS_PERIOD = 0.5
 LOG_TAIL = 5  # lines of a failed node's log shown on the console
+REPORT_SHOWN = 3  # entries of a replay's report (gaps, holes) on the console; summary.json has all
 # ControllerState.fsm_state, in words.
 CONTROLLER_STATES = {0: "waits inner knee", 1: "waits inner heel", 2: "waits outer knee", 3: "waits outer heel",
                      4: "FALLEN", 5: "LINK LOST", 6: "SYNCING", 7: "DISARMED"}
@@ -446,7 +447,9 @@ def format_summary(summary: dict) -> str:
                  f"file, {replay['published'] or 0} published, {replay['received']} received{recorded} in "
                  f"{summary['wall_time_s']:.1f} s"]
         if replay["report"]:
-            lines.append(f"report: {replay['report']}")
+            entries = replay["report"].split("; ")
+            more = f" (+{len(entries) - REPORT_SHOWN} more in summary.json)" if len(entries) > REPORT_SHOWN else ""
+            lines.append(f"report: {'; '.join(entries[:REPORT_SHOWN])}{more}")
     else:
         lines = [f"{summary['profile']}: {summary['steps']} steps, {summary['falls']} falls in {summary['wall_time_s']:.1f} s"]
     if summary.get("step_period_s") is not None:
