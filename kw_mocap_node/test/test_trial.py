@@ -128,3 +128,22 @@ def test_kw_mocap_info_lists_writes_a_template_and_checks_a_map(tmp_path, capsys
     assert "fits: plane rotation 0.2822 rad" in capsys.readouterr().out
     assert info_main([str(lab), "--map", str(template)]) == 2
     assert f"still {TEMPLATE_PLACEHOLDER}" in capsys.readouterr().err
+
+
+def test_a_lab_export_as_c3d_replays_and_estimates_like_its_csv(tmp_path, capsys):
+    from kw_mocap_node.estimate_cli import main as estimate_main
+    from kw_mocap_node.vicon import write_c3d
+
+    csv, c3d = tmp_path / "lab.csv", tmp_path / "lab.c3d"
+    write_lab_export(csv)
+    write_c3d(c3d, read_capture(csv))
+    smap = tmp_path / "map.yaml"
+    smap.write_text(yaml.safe_dump(_fill_template(skeleton_map_template(read_capture(c3d)))))
+    from_csv, from_c3d = load_trial(csv, smap, cutoff=None), load_trial(c3d, smap, cutoff=None)
+    assert from_c3d.report == from_csv.report  # the same gaps, item by item
+    np.testing.assert_array_equal(from_c3d.kin.frame, from_csv.kin.frame)
+    np.testing.assert_allclose(from_c3d.kin.q, from_csv.kin.q, atol=2e-6)  # float32 in the C3D file
+    assert [e.index for e in from_c3d.kin.events] == [e.index for e in from_csv.kin.events]
+    assert estimate_main(["estimate", str(c3d), "--map", str(smap)]) == 0
+    out = capsys.readouterr().out
+    assert "KW2:KNEE_L_IN: 11 of 201 frames missing" in out and "swing phases" in out
