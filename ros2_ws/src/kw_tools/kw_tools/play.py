@@ -11,7 +11,8 @@ profile, or with differing ones, is published reliable, volatile, keep last 10, 
 so. ``--clock`` also publishes /clock (rosgraph_msgs/Clock) from the bag's time at HZ (40 if not
 given). Before the first message, kw_play waits ``--wait`` s for subscribers to discover its
 publishers, then up to 5 s more until every subscription the graph shows is matched, so that the
-first messages are not lost to discovery. At the end (or on Ctrl-C) it prints the messages
+first messages are not lost to discovery, and at the end up to 10 s for reliable subscribers to
+acknowledge every message, so that the last ones are not lost either. At the end (or on Ctrl-C) it prints the messages
 played per topic and exits 0; a missing or unreadable bag, or a topic not in it, exits 1.
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,6 +41,8 @@ FALLBACK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, dura
 # /clock as rclcpp's ClockQoS publishes it.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DEFAULT_CLOCK_RATE = 40.0
+# At the end, how long kw_play waits for reliable subscribers to acknowledge what it published (s).
+ACK_TIMEOUT = 10.0
 # After --wait, how long kw_play waits more for subscriptions the graph shows to be matched (s).
 MATCH_GRACE = 5.0
 
@@ -98,6 +102,17 @@ def _wait_for_subscribers(node: Node, played: dict[str, _Played], wait: float) -
         rclpy.spin_once(node, timeout_sec=0.05)
 
 
+def _wait_for_acknowledgements(played: dict[str, _Played]) -> None:
+    """Wait (at most ACK_TIMEOUT s in all) until reliable subscribers acknowledged every message,
+    so that the last ones are not lost with the publishers; say which topics are still unacked."""
+    deadline = time.monotonic() + ACK_TIMEOUT
+    for topic, target in played.items():
+        left = max(deadline - time.monotonic(), 0.0)
+        if not target.publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            print(f"kw_play: {topic}: not every subscriber acknowledged every message within "
+                  f"{ACK_TIMEOUT:g} s", file=sys.stderr, flush=True)
+
+
 def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | None, loop: bool,
          wait: float) -> int:
     """Play the bag at ``path``; print the messages played per topic; return the exit code."""
@@ -134,6 +149,7 @@ def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | 
                     _play_once(reader, connections, played, rate, clock, clock_rate)
                     if not loop:
                         break
+                _wait_for_acknowledgements(played)
             except KeyboardInterrupt:
                 pass
     finally:
