@@ -343,7 +343,7 @@ class _Source:
 
     def __init__(self, fh: BinaryIO, path: str, block: int) -> None:
         self.fh, self.path, self.block = fh, path, block
-        self.buf = b""
+        self.buf = bytearray()
         self.pos = 0
         self.eof = False
         self.line = 0
@@ -355,10 +355,13 @@ class _Source:
     def _fill(self, need: int) -> None:
         """Have at least ``need`` unread bytes in the buffer, or all that is left of the file."""
         while not self.eof and len(self.buf) - self.pos < need:
-            more = self.fh.read(max(self.block, need))
+            more = bytearray(max(self.block, need))
+            del more[self.fh.readinto(more):]
+            if more and more[-1] != 10:
+                more += self.fh.readline()  # end on a line end: the data blocks then need no joining
             self.eof = not more
             self.read_bytes += len(more)
-            self.buf = self.buf[self.pos:] + more
+            self.buf = more if self.pos == len(self.buf) else self.buf[self.pos:] + more
             self.pos = 0
 
     def _line_end(self) -> int:
@@ -603,13 +606,16 @@ class _Reader:
             if start == end:
                 break
             buf = src.buf
-            nlines = buf.count(b"\n", start, end) + (buf[end - 1] != 10)
+            # pyarrow ends rows at LF, CRLF and a lone CR: without CR its row count is the line count.
+            counted = rows.n == 0 or buf.find(b"\r", start, end) >= 0
+            nlines = buf.count(b"\n", start, end) + (buf[end - 1] != 10) if counted else None
             if rows.n == 0:  # size the arrays from this block's bytes per row (a row has >= ncols bytes)
                 rest = max(self.size - src.offset - (end - start), 0)
                 rows.reserve(nlines + int(min(rest * nlines / (end - start) * 1.02, rest / ncols)) + 1)
             # The common case: the whole block is data rows and pyarrow reads it as it is.
-            if parser.parse(rows, memoryview(buf)[start:end], nlines, whole=True):
-                src.consume(end - start, nlines)
+            added = parser.parse(rows, memoryview(buf)[start:end], nlines, whole=True)
+            if added is not None:
+                src.consume(end - start, added)
                 continue
             chunk = buf[start:end]
             extent, ends = self._extent(chunk)
@@ -729,23 +735,24 @@ class _ArrowRows:
         except pa.ArrowInvalid:
             return None
 
-    def parse(self, rows: _Rows, data: bytes | memoryview, nlines: int, whole: bool) -> bool:
-        """Append the ``nlines`` rows of ``data`` to ``rows`` if pyarrow reads them and they obey
-        the rules (``whole``: also no empty frame cell, which may be a row ending the block)."""
+    def parse(self, rows: _Rows, data: bytes | memoryview, nlines: int | None, whole: bool) -> int | None:
+        """Append the rows of ``data`` to ``rows`` if pyarrow reads them (``nlines`` of them, if
+        not None) and they obey the rules (``whole``: also no empty frame cell, which may be a
+        row ending the block); return how many, or None if refused."""
         sep = self.reader.sep.encode()
         head = bytes(data[:1 << 16])
         width = max(head.split(b"\n", 1)[0].rstrip(b"\r").count(sep) + 1, self.ncols)
         if sep == b";":
             data = bytes(data).replace(b",", b".")
         table = self._table(data, width)
-        if table is None or table.num_rows != nlines or (whole and table.column(0).null_count):
-            return False
-        return self._accept(rows, table, width)
+        if table is None or nlines not in (None, table.num_rows) or (whole and table.column(0).null_count):
+            return None
+        return table.num_rows if self._accept(rows, table, width) else None
 
     def add(self, rows: _Rows, part: bytes, first_line: int, nlines: int, last_in_file: bool) -> None:
         """Append the rows of ``part`` (data rows starting at ``first_line``) to ``rows``, or
         raise the error of the first cell that breaks the rules."""
-        if self.parse(rows, part, nlines, whole=False):
+        if self.parse(rows, part, nlines, whole=False) is not None:
             return
         fixed = self.reader.scan(part, first_line, self.title, self.ncols, last_in_file)
         table = self._table(fixed, self.ncols) if fixed else None
