@@ -129,7 +129,7 @@ def test_mocap_replay_refusals_are_on_the_console_and_in_the_exit_code(processes
     assert "closest present:" in knee and "KW2:KNEE_L_OUT" in knee
     summary = _summary(run_dir)
     assert summary["exit_code"] == 1 and summary["replay"]["published"] is None
-    assert "no file replayed: 0 frames in the file, 0 published" in result.stdout
+    assert "stopped before the end of the file: 0 frames received, 0 recorded" in result.stdout
     # A file that is no export at all.
     garbage = tmp_path / "garbage.csv"
     garbage.write_bytes(bytes(range(256)) * 8)

@@ -389,7 +389,7 @@ def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, rec
 def replay_problem(summary: dict) -> Optional[str]:
     """What went wrong with a replay's frames (none published, some lost or repeated), or None."""
     replay = summary.get("replay")
-    if replay is None:
+    if replay is None or not replay["complete"]:  # stopped by Ctrl-C or --duration before the end
         return None
     if not replay["published"]:
         return "no frame was published"
@@ -443,9 +443,12 @@ def format_summary(summary: dict) -> str:
     replay = summary.get("replay")
     if replay is not None:
         recorded = f", {replay['recorded']} recorded" if "recorded" in replay else ""
-        lines = [f"{summary['profile']}: {replay['file'] or 'no file replayed'}: {replay['frames_in_file'] or 0} frames in the "
-                 f"file, {replay['published'] or 0} published, {replay['received']} received{recorded} in "
-                 f"{summary['wall_time_s']:.1f} s"]
+        if replay["complete"]:
+            lines = [f"{summary['profile']}: {replay['file']}: {replay['frames_in_file']} frames in the file, "
+                     f"{replay['published']} published, {replay['received']} received{recorded} in {summary['wall_time_s']:.1f} s"]
+        else:
+            lines = [f"{summary['profile']}: stopped before the end of the file: {replay['received']} frames received"
+                     f"{recorded} in {summary['wall_time_s']:.1f} s"]
         if replay["report"]:
             entries = replay["report"].split("; ")
             more = f" (+{len(entries) - REPORT_SHOWN} more in summary.json)" if len(entries) > REPORT_SHOWN else ""
@@ -498,6 +501,7 @@ def run(args: argparse.Namespace) -> int:
     monitor = Monitor(replay=args.profile == "mocap-replay")
     recording = None if args.no_record else run_dir / "recording.mcap"
     code = 0
+    done = False  # a node that ends the run (the replay) finished its work
     start = time.monotonic()
     try:
         nodes, helpers = profile_nodes(args, run_dir)
@@ -534,7 +538,6 @@ def run(args: argparse.Namespace) -> int:
         start = time.monotonic()
         last_status = 0.0
         interactive = sys.stdout.isatty()
-        done = False
         while not done and not stop_requested and (args.duration is None or time.monotonic() - start < args.duration):
             monitor.spin(0.05)
             for proc in processes:
@@ -569,6 +572,8 @@ def run(args: argparse.Namespace) -> int:
         helper.wait(5)
     summary = summarise(monitor, args.profile, elapsed, run_dir, recording)
     monitor.close()
+    if "replay" in summary:
+        summary["replay"]["complete"] = done
     problem = replay_problem(summary) if code == 0 else None
     if problem is not None:
         print(f"[bringup] error: {problem}", file=sys.stderr, flush=True)
