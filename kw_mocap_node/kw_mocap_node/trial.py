@@ -49,18 +49,18 @@ def _frame_runs(frames: Any) -> list[tuple[int, int]]:
 
 
 def capture_report(capture: ViconFile) -> list[str]:
-    """One line per item with gaps, per section with holes in its frame numbers, per dropped row."""
+    """One line per section with holes in its frame numbers, per dropped row, then per item with gaps."""
     lines = []
-    for title, reports in capture.gap_summary().items():
-        for name, g in reports.items():
-            lines.append(f"{title} {name}: {g.missing} of {g.total} frames missing, frames {_ranges(g.runs)}")
     for title, sec in capture.sections.items():
         holes = missing_frames(sec)
         if holes.size:
-            lines.append(f"{title}: {holes.size} frame numbers absent from the file, frames {_ranges(_frame_runs(holes))}; "
-                         f"the derivatives restart after each hole")
+            lines.append(f"{title}: {holes.size} frame numbers absent from the file, frames {_ranges(_frame_runs(holes))} "
+                         f"(the derivatives restart after each hole)")
     for title, line in capture.dropped_rows.items():
         lines.append(f"{title}: the truncated last row (line {line}) was dropped")
+    for title, reports in capture.gap_summary().items():
+        for name, g in reports.items():
+            lines.append(f"{title} {name}: {g.missing} of {g.total} frames missing, frames {_ranges(g.runs)}")
     return lines
 
 
