@@ -277,8 +277,10 @@ def _run_basin(args: argparse.Namespace) -> int:
                             workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
                             chunk=args.chunk, out=args.out, resume=args.resume)
     except KeyboardInterrupt:
-        print(f"kw_walker basin: interrupted; partial data saved in {args.out}; continue with --resume",
-              file=sys.stderr)
+        # Before the sweep started (the fixed point is found first) there is nothing to save.
+        saved = (f"partial data saved in {args.out}; continue with --resume" if args.out.exists()
+                 else "before any point was computed; nothing saved")
+        print(f"kw_walker basin: interrupted; {saved}", file=sys.stderr)
         return 130
     plot_basin(res, args.png)
     out = res.summary()

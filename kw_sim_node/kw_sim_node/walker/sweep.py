@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import queue
 import signal
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import threading
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable, Sequence, TypeVar
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator, Sequence, TypeVar
 
 __all__ = ["run_tasks", "default_workers", "SweepError"]
 
@@ -66,8 +69,10 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
     ignored. ``progress`` shows a tqdm bar on stderr counting ``weights`` (default 1 per task)
     in ``unit``. ``on_result(index, result)`` is called in this process as each task finishes
     (completion order), e.g. to save partial data; an exception from it (KeyboardInterrupt too)
-    cancels the remaining tasks and propagates. ``connect_timeout``: seconds to reach the scheduler
-    before a SweepError.
+    cancels the remaining tasks and propagates. Ctrl-C (SIGINT to the process group) during a
+    local pool run is a KeyboardInterrupt here only, raised between results; the pool's
+    processes never receive it. ``connect_timeout``: seconds to reach the scheduler before a
+    SweepError.
     """
     if workers is not None and workers < 1:
         raise SweepError(f"workers must be >= 1, got {workers}")
@@ -104,40 +109,88 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None =
 _POOLS: dict[int, ProcessPoolExecutor] = {}
 
 
-def _ignore_sigint() -> None:
-    # Ctrl-C reaches the whole process group: only the caller handles it (saves, cancels);
-    # a worker killed by it would break the pool instead.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _pool(workers: int) -> ProcessPoolExecutor:
     # Kept for the life of the process: the next sweep with as many workers pays no start-up
     # (concurrent.futures shuts the pools down at exit).
     ex = _POOLS.get(workers)
     if ex is None:
-        ex = _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=_context(),
-                                                   initializer=_ignore_sigint)
+        ex = _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
     return ex
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread while the block runs (a SIGINT then waits, or goes to
+    another thread of the process).
+
+    The pool's processes (fork server, resource tracker, workers) start during the first
+    submits and inherit this thread's signal mask: so they never receive the Ctrl-C that the
+    terminal sends to the whole process group, from their first instruction on. Only the caller
+    handles it (saves, cancels); a worker killed by it would break the pool."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+_INTERRUPTED = -1
+"""What the SIGINT handler of :func:`_sigint_to_queue` puts in the queue of finished tasks."""
+
+
+@contextmanager
+def _sigint_to_queue(finished: queue.SimpleQueue) -> Iterator[list[bool]]:
+    """While the block runs, SIGINT puts :data:`_INTERRUPTED` in ``finished`` and sets the
+    yielded flag instead of raising KeyboardInterrupt wherever the main thread happens to be.
+
+    A KeyboardInterrupt raised inside concurrent.futures' own code (``wait()`` takes every
+    pending future's lock one by one) leaves future locks held; the pool's manager thread then
+    blocks on one for ever, and Python's exit joins that thread: the process never ends. Only
+    in the main thread and over Python's default handler (a caller's own handler is kept)."""
+    flag = [False]
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield flag
+        return
+
+    def on_sigint(_signum: int, _frame: object) -> None:
+        flag[0] = True
+        finished.put(_INTERRUPTED)  # SimpleQueue.put is safe in a signal handler
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_pool(fn: Callable, tasks: Sequence, workers: int, done: Callable[[int, Any], None]) -> None:
     ex = _pool(workers)
-    pending: dict = {}
-    try:
-        pending = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for f in finished:
-                i = pending.pop(f)
-                done(i, f.result())
-    except BaseException as exc:
-        # On an interruption drop what has not started; running tasks finish in their workers.
-        for f in pending:
-            f.cancel()
-        if isinstance(exc, BrokenProcessPool):
-            _POOLS.pop(workers, None)
-            ex.shutdown(wait=False, cancel_futures=True)
-        raise
+    # Each future puts its index here when it ends; the main thread waits on this one queue
+    # (not on wait() over every pending future, whose cost grows with their number).
+    finished: queue.SimpleQueue = queue.SimpleQueue()
+    futures: list[Future] = []
+    with _sigint_to_queue(finished) as interrupted:
+        try:
+            with _sigint_blocked():
+                for i, t in enumerate(tasks):
+                    futures.append(ex.submit(fn, t))
+                    futures[-1].add_done_callback(lambda _f, i=i: finished.put(i))
+            for _ in range(len(tasks)):
+                i = finished.get()
+                if i == _INTERRUPTED:
+                    raise KeyboardInterrupt
+                done(i, futures[i].result())
+            if interrupted[0]:  # Ctrl-C after the last task: still an interruption
+                raise KeyboardInterrupt
+        except BaseException as exc:
+            # Drop what has not started; running tasks finish in their workers.
+            for f in futures:
+                f.cancel()
+            if isinstance(exc, BrokenProcessPool):
+                _POOLS.pop(workers, None)
+                ex.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _run_dask(fn: Callable, tasks: Sequence, scheduler: str, done: Callable[[int, Any], None],
