@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import re
 import sys
 from pathlib import Path
@@ -51,19 +52,23 @@ def test_list_info_echo_nodes_services(processes, ros_client):
     # echo: the messages are samples of known seeds; each printed one must equal its sample.
     once = processes.run("kw_topic", "echo", "/walker/events", "--once")
     assert once.returncode == 0, once.stderr
-    docs = [d for d in once.stdout.split("---\n") if d.strip()]
-    assert len(docs) == 1
-    printed = yaml.safe_load(docs[0])
+    # Read as a YAML stream: each document ends with a '---' line (a split on the text "---" would
+    # cut a string that ends so).
+    docs = list(yaml.safe_load_all(once.stdout))
+    assert len(docs) == 2 and docs[1] is None, once.stdout
+    printed = docs[0]
     seeds = seed_by_stamp(GaitEvent)
     assert printed["header"]["stamp"]["sec"] in seeds, "the echoed message is none of the published ones"
     expected = sample_message(GaitEvent, seeds[printed["header"]["stamp"]["sec"]])
     assert printed["type"] == expected.type and printed["reason"] == expected.reason
+    assert printed["header"]["frame_id"] == expected.header.frame_id
     assert printed["dq_post"] == pytest.approx(list(expected.dq_post))
     assert printed["energy_lost"] == pytest.approx(expected.energy_lost)
 
     echoed = processes.run("kw_topic", "echo", "/walker/events", "--count", "3", "--csv")
     assert echoed.returncode == 0, echoed.stderr
-    rows = list(csv.reader(echoed.stdout.strip().splitlines()))
+    # Read as CSV, the output untouched (stripped, the last cell would lose white space at its end).
+    rows = list(csv.reader(io.StringIO(echoed.stdout, newline="")))
     assert len(rows) == 3
     # Consecutive messages come from consecutive seeds.
     seed = seeds[int(rows[0][0])]

@@ -10,9 +10,10 @@ that habits carry over:
     kw_topic nodes                          node names
     kw_topic services [-t]                  services (with their types)
 
-Differences from ros2cli: ``--count`` (also spelt ``--times``) stops echo after N messages;
-``--duration S`` stops echo and hz after S seconds; ``--timeout S`` is how long to wait for a
-topic to appear before giving up (exit code 1).
+Differences from ros2cli: ``--csv`` quotes a cell (RFC 4180) that holds a comma, a quote, a line
+break or white space at an end, so that every row reads back equal; ``--count`` (also spelt
+``--times``) stops echo after N messages; ``--duration S`` stops echo and hz after S seconds;
+``--timeout S`` is how long to wait for a topic to appear before giving up (exit code 1).
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import statistics
 import sys
 import time
 from collections import deque
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 import yaml
@@ -136,21 +137,37 @@ def cmd_echo(node: Node, args: argparse.Namespace) -> int:
         if limit is not None and received >= limit:
             return
         received += 1
-        if args.csv:
-            print(",".join(_csv_cell(v) for v in flatten(msg)))
-        else:
-            print(yaml.safe_dump(to_plain(msg), sort_keys=False, default_flow_style=False, width=1000), end="")
-            print("---")
-        sys.stdout.flush()
+        print(echo_csv_row(msg) if args.csv else echo_yaml_document(msg), flush=True)
 
     node.create_subscription(msg_class, topic, on_message, subscription_qos(node, topic))
     _spin_until(node, lambda: limit is not None and received >= limit, args.duration)
     return 0
 
 
-def _csv_cell(value) -> str:
+def echo_yaml_document(msg: Any) -> str:
+    """A message as ``echo`` prints it: a YAML mapping in field order, then the ``---`` line.
+
+    Any string reads back equal with a YAML parser (``yaml.safe_load_all`` on the output):
+    PyYAML quotes what a plain scalar would lose, and escapes non-ASCII characters (with them
+    unescaped, as ros2cli prints, PyYAML turns a NEL, U+0085, into a space)."""
+    return yaml.safe_dump(to_plain(msg), sort_keys=False, default_flow_style=False, width=1000) + "---"
+
+
+def echo_csv_row(msg: Any) -> str:
+    """A message as ``echo --csv`` prints it: its leaves in field order (arrays expanded), one row.
+
+    Cells are quoted as in RFC 4180 only where needed (ros2cli quotes none): see :func:`_csv_cell`."""
+    cells = [_csv_cell(v) for v in flatten(msg)]
+    # A lone empty cell would make an empty line, which CSV readers skip.
+    return '""' if cells == [""] else ",".join(cells)
+
+
+def _csv_cell(value: Any) -> str:
     text = str(value)
-    if any(c in text for c in ',"\n'):
+    # Quoted when a reader would split it (separator, quote, line break) or could lose part of
+    # it: white space at either end, trimmed by whatever strips lines (the last cell's end is the
+    # end of the line).
+    if any(c in text for c in ',"\r\n') or text != text.strip():
         text = '"' + text.replace('"', '""') + '"'
     return text
 
