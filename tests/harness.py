@@ -271,9 +271,11 @@ class ProcessGroup:
         self.log_dir = log_dir
         self.processes: list[NodeProcess] = []
 
-    def start(self, name: str, *command: str, extra_env: dict[str, str] | None = None) -> NodeProcess:
-        """Start ``command`` (a console script of the venv or any program) as process ``name``."""
-        env = dict(self.env, **(extra_env or {}))
+    def start(self, name: str, *command: str, extra_env: dict[str, str] | None = None,
+              drop_env: Sequence[str] = ()) -> NodeProcess:
+        """Start ``command`` (a console script of the venv or any program) as process ``name``,
+        with ``extra_env`` added to the test's environment and the variables ``drop_env`` removed."""
+        env = {k: v for k, v in dict(self.env, **(extra_env or {})).items() if k not in drop_env}
         proc = NodeProcess(name, command, env, self.log_dir / f"{name}.log").start()
         self.processes.append(proc)
         return proc

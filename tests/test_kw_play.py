@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from bags import recorded_bytes, wait_for_recorder
 from harness import wait_until
-from test_kw_record import recorded_bytes, wait_for_recorder
 
 PUBLISHER = str(Path(__file__).resolve().parent / "peers" / "publisher.py")
 SIM_TOPICS = ["/joint_states", "/walker/state", "/walker/events"]
@@ -40,7 +40,12 @@ def test_record_play_record_gives_the_same_messages(processes, ros_client, tmp_p
 
     again = processes.start("kw_record_again", "kw_record", *SIM_TOPICS, "-o", str(second))
     wait_for_recorder(ros_client, again)
-    result = processes.run("kw_play", str(first), "--topics", *SIM_TOPICS, "--rate", "2", timeout=120.0)
+    # The recorder subscribes to a topic once it sees its publisher, and discovery takes up to about
+    # 3 s here: the player waits longer than that before its first message (measured: with the
+    # default 2 s the first 600 to 700 /joint_states were sent before the recorder had matched).
+    # At half speed, so that the second recorder never takes faster than the first one did.
+    result = processes.run("kw_play", str(first), "--topics", *SIM_TOPICS, "--rate", "0.5", "--wait", "6",
+                           timeout=120.0)
     assert result.returncode == 0, result.stderr
     for topic in SIM_TOPICS:
         assert re.search(rf"{re.escape(topic)}\s+{len(recorded[topic])}\b", result.stdout), result.stdout
@@ -52,9 +57,9 @@ def test_record_play_record_gives_the_same_messages(processes, ros_client, tmp_p
         assert len(replayed.get(topic, [])) == len(recorded[topic]), f"{topic}: {len(replayed.get(topic, []))} " \
                                                                      f"of {len(recorded[topic])} played"
         assert replayed[topic] == recorded[topic], f"{topic}: the played messages differ from the recorded ones"
-    # Timing: twice as fast, within what a loaded machine allows.
+    # Timing: half as fast, within what a loaded machine allows.
     span = {bag: (lambda t: (t[-1] - t[0]) / 1e9)(_log_times(bag, "/joint_states")) for bag in (first, second)}
-    assert span[second] == pytest.approx(span[first] / 2, rel=0.25), span
+    assert span[second] == pytest.approx(span[first] * 2, rel=0.25), span
     # The recorded QoS was used: the second recording saw a reliable publisher.
     assert re.search(r"recording /walker/events \[kw_msgs/msg/GaitEvent\] \(reliable", again.log()), again.log()
 

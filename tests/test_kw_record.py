@@ -16,7 +16,8 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from harness import NodeProcess, ProcessGroup, wait_until
+from bags import recorded_bytes, wait_for_recorder
+from harness import NodeProcess, wait_until
 from samples import sample_message
 
 PUBLISHER = str(Path(__file__).resolve().parent / "peers" / "publisher.py")
@@ -52,39 +53,11 @@ def recorded_messages(bag: Path, topic: str, type_name: str) -> list[str]:
     return [repr(deserialize_message(data, cls)) for data in recorded_bytes(bag).get(topic, [])]
 
 
-def start_without_ament_prefix(processes: ProcessGroup, name: str, *command: str) -> NodeProcess:
-    """Start a process of the group with AMENT_PREFIX_PATH removed from its environment
-    (ProcessGroup.start can only add variables)."""
-    env = {k: v for k, v in processes.env.items() if k != "AMENT_PREFIX_PATH"}
-    proc = NodeProcess(name, command, env, processes.log_dir / f"{name}.log").start()
-    processes.processes.append(proc)
-    return proc
-
-
-def wait_for_recorder(ros_client, recorder: NodeProcess) -> None:
-    """Wait until the recorder's node is in the graph (its subscriptions follow within a period)."""
-    node_name = f"_kw_record_{recorder.process.pid}"
-    ros_client.spin_until(lambda: node_name in ros_client.node.get_node_names() or not recorder.running(),
-                          START_TIMEOUT, f"{recorder.name}'s node")
-    assert recorder.running(), recorder.log()
-
-
 def published(pub: NodeProcess) -> int:
     """The count the publisher peer printed on exit."""
     match = re.search(r"published (\d+) in", pub.log())
     assert match, pub.log()
     return int(match.group(1))
-
-
-def recorded_bytes(bag: Path) -> dict[str, list[bytes]]:
-    """Every message of a bag as stored, per topic, read with rosbags (folder or file)."""
-    from rosbags.highlevel import AnyReader
-
-    got: dict[str, list[bytes]] = {}
-    with AnyReader([bag]) as reader:
-        for connection, _stamp, data in reader.messages():
-            got.setdefault(connection.topic, []).append(bytes(data))
-    return got
 
 
 def _decoded_value(value):
@@ -142,8 +115,8 @@ def test_bags_read_back_by_rosbags_and_mcap_ros2_equal_what_was_published(proces
 
     folder, single = tmp_path / "run", tmp_path / "run.mcap"
     # The folder's recorder runs without AMENT_PREFIX_PATH: definitions come from the venv's prefix.
-    to_folder = start_without_ament_prefix(processes, "kw_record_folder", "kw_record",
-                                           *[t for _, t, _, _ in STREAMS], "-o", str(folder))
+    to_folder = processes.start("kw_record_folder", "kw_record", *[t for _, t, _, _ in STREAMS], "-o", str(folder),
+                                drop_env=("AMENT_PREFIX_PATH",))
     to_file = processes.start("kw_record_file", "kw_record", *[t for _, t, _, _ in STREAMS], "-o", str(single))
     for recorder in (to_folder, to_file):
         wait_for_recorder(ros_client, recorder)
@@ -272,7 +245,7 @@ def test_stops_within_a_second_at_1khz_and_loses_nothing(processes, ros_client, 
     assert 0 < len(load) <= published(pubs["/load"]), f"{log}\n{pubs['/load'].log()}"
     assert load == expected_messages("kw_msgs/msg/WalkerState", 50_000, len(load)), "the load stream has a gap"
     assert int(summary.group(2)) == 2000 + len(load)
-    assert re.search(rf"/counted\s+2000\s+sensor_msgs/msg/JointState", log) and re.search(
+    assert re.search(r"/counted\s+2000\s+sensor_msgs/msg/JointState", log) and re.search(
         rf"/load\s+{len(load)}\s+kw_msgs/msg/WalkerState", log), log
 
 
