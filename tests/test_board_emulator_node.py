@@ -31,6 +31,17 @@ def drain(events: "queue.Queue", kind: type, n: int, timeout: float = TIMEOUT) -
     return out
 
 
+def ack_of(events: "queue.Queue", seq: int, timeout: float = TIMEOUT) -> AckReceived:
+    """The adapter's acknowledgement of command ``seq``; acks of earlier commands still on their way
+    (the safe state the adapter sends at link up) are skipped."""
+    deadline = time.monotonic() + timeout
+    while True:
+        ack = drain(events, AckReceived, 1, max(0.01, deadline - time.monotonic()))[0]
+        if ack.ack.acked_seq == seq:
+            return ack
+        assert ack.ack.acked_seq < seq, f"an ack of command {ack.ack.acked_seq}, not sent yet, while waiting for {seq}"
+
+
 def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
     """Switch events in over ROS come out as board frames; commands in over the pty come out as
     clutch states; fault parameters apply at run time, bad ones are refused; the stall and reset
@@ -63,8 +74,8 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
         assert seq is not None
         watch.until(lambda: len(watch.clutch_states) > n, "the command applied")
         assert watch.clutches() == (False, True) and watch.clutch_states[-1].command_sequence == seq
-        ack = drain(events, AckReceived, 1)[0]
-        assert ack.ack.acked_seq == seq and ack.ack.clutches == ClutchCommand(False, True)
+        ack = ack_of(events, seq)
+        assert ack.ack.clutches == ClutchCommand(False, True)
 
         # Bad fault values are refused with the reason; a good clutch delay shows in the ack time.
         for name, value in (("loss", 2.0), ("clutch_delay", -0.1), ("link", "can"), ("forge", 1.5),
@@ -73,8 +84,8 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
             assert not result.successful and result.reason, (name, value)
         assert watch.set_parameter("clutch_delay", 0.3, node="kw_board_emulator").successful
         seq = adapter.send_clutch_command(ClutchCommand(inner=True, outer=False))
-        ack = drain(events, AckReceived, 1)[0]
-        assert ack.ack.acked_seq == seq and 0.3 <= ack.rtt_s < 0.3 + 5.0
+        ack = ack_of(events, seq)
+        assert 0.3 <= ack.rtt_s < 0.3 + 5.0
         watch.until(lambda: watch.clutches() == (True, False), "the delayed command applied")
 
         # Every board frame corrupted: the adapter counts bad frames and loses the link; then back.

@@ -397,6 +397,8 @@ class BoardEmulator:
         # overtakes the event it counts, and frames leave in the order they were made.
         self._send_lock = threading.RLock()
         self._last_release = 0.0  # monotonic time the last frame to the host leaves at (FIFO)
+        self._queued = 0  # frames to the host scheduled and not sent yet: a new frame goes behind them
+        self._epoch = 0  # + 1 at each reset: what was scheduled before it is lost
         self._stall_until = 0.0  # monotonic time a stall ends at: no frame leaves before it
         self._held: list[WireFrame] = []  # frames held back by reorder until the next frame
         self._history: Deque[SwitchEvent] = collections.deque(maxlen=256)  # what replay re-sends
@@ -462,6 +464,8 @@ class BoardEmulator:
         with self._send_lock:
             with self._cv:
                 self._heap.clear()
+            self._epoch += 1  # and what the scheduler took from the heap but has not run yet
+            self._queued = 0
             self.boot = (self.boot + 1) & U8
             self._switch_seq = 0
             if clock_jump:
@@ -488,9 +492,17 @@ class BoardEmulator:
 
     # -- internals -----------------------------------------------------------------------
     def _schedule(self, when: float, action: Callable[[], None]) -> None:
-        """Run ``action`` on the scheduler thread at monotonic time ``when`` (ties in the order scheduled)."""
+        """Run ``action`` on the scheduler thread at monotonic time ``when`` (ties in the order
+        scheduled), under the send lock, unless the board was reset meanwhile."""
+        epoch = self._epoch
+
+        def run() -> None:
+            with self._send_lock:
+                if self._epoch == epoch:
+                    action()
+
         with self._cv:
-            heapq.heappush(self._heap, (when, next(self._tie), action))
+            heapq.heappush(self._heap, (when, next(self._tie), run))
             self._cv.notify()
 
     def _to_host(self, msg: Message) -> None:
@@ -530,10 +542,16 @@ class BoardEmulator:
             release = max(now + delay, self._last_release, self._stall_until)
             self._last_release = release
             for frame in frames:
-                if release > now:
-                    self._schedule(release, lambda fr=frame: self._send(fr))
+                # Frames released already but still queued (a stall's, at its end) leave first.
+                if release > now or self._queued:
+                    self._queued += 1
+                    self._schedule(release, lambda fr=frame: self._send_queued(fr))
                 else:
                     self._send(frame)
+
+    def _send_queued(self, frame: WireFrame) -> None:
+        self._queued -= 1
+        self._send(frame)
 
     def _send(self, frame: WireFrame) -> None:
         with self._send_lock:

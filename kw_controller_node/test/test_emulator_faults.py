@@ -186,6 +186,51 @@ def test_stall_loses_the_link_and_commands_still_apply(wire, tmp_path) -> None:
         rig.emulator.stop()
 
 
+def test_frames_leave_in_the_order_they_were_made_through_stalls_and_resets() -> None:
+    """A wire is FIFO: through stalls (a heartbeat made as one ends must not overtake those it held,
+    which the host would take for stale heartbeats, three of them for a restart) and resets (what
+    was made before one never leaves after the new boot's frames), read back from the pty."""
+    link = SerialPtyLink()
+    reader = os.open(link.port, os.O_RDONLY | os.O_NONBLOCK)
+    decoder = serial_frames.SerialDecoder()
+    frames = []
+
+    def read_all() -> None:
+        while True:
+            try:
+                chunk = os.read(reader, 65536)
+            except (BlockingIOError, OSError):  # nothing more now, or the board's end closed (EIO)
+                return
+            if not chunk:
+                return
+            frames.extend(decoder.feed(chunk))
+
+    emulator = BoardEmulator(link, boot=10)
+    emulator.start()
+    try:
+        for k in range(60):
+            emulator.stall(0.02 + 0.0037 * (k % 7))
+            emulator.switch(Switch(k % 4), True)
+            time.sleep(0.01 + 0.0041 * (k % 5))  # the stall ends at varied points of the heartbeat period
+            if k % 8 == 7:
+                emulator.reset(clock_jump=k % 16 == 7)
+            time.sleep(0.03)
+            read_all()
+    finally:
+        read_all()
+        emulator.stop()
+        os.close(reader)
+    assert decoder.stats.bad_frames == 0 and emulator.stats.stalls == 60
+    boots = [f.boot for f in frames]
+    runs = [b for i, b in enumerate(boots) if i == 0 or b != boots[i - 1]]
+    assert runs == list(range(10, 10 + emulator.stats.resets + 1)), runs  # each boot's frames in one run
+    for boot in runs:
+        uptimes = [f.uptime_ms for f in frames if isinstance(f, BoardHeartbeat) and f.boot == boot]
+        seqs = [f.seq for f in frames if isinstance(f, SwitchEvent) and f.boot == boot]
+        assert uptimes == sorted(uptimes) and len(set(uptimes)) == len(uptimes), (boot, uptimes)
+        assert seqs == list(range(len(seqs))), (boot, seqs)
+
+
 @pytest.mark.parametrize("clock_jump", [True, False])
 def test_reset_is_a_board_restart(wire, tmp_path, clock_jump) -> None:
     """A reset: the host sees BOARD_RESTART with the new boot id (old + 1), events numbered from 0,
