@@ -278,9 +278,9 @@ def _run_basin(args: argparse.Namespace) -> int:
                             chunk=args.chunk, out=args.out, resume=args.resume)
     except KeyboardInterrupt:
         # Before the sweep started (the fixed point is found first) there is nothing to save.
-        saved = (f"partial data saved in {args.out}; continue with --resume" if args.out.exists()
-                 else "before any point was computed; nothing saved")
-        print(f"kw_walker basin: interrupted; {saved}", file=sys.stderr)
+        saved = (f"; partial data saved in {args.out}; continue with --resume" if args.out.exists()
+                 else " before any point was computed; nothing saved")
+        print(f"kw_walker basin: interrupted{saved}", file=sys.stderr)
         return 130
     plot_basin(res, args.png)
     out = res.summary()
