@@ -72,3 +72,31 @@ def test_cli_rough_terrain_json_and_png(tmp_path, capsys):
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert main(["rough-terrain", "--roughness", "-0.1", "--no-progress", "--workers", "1"]) == 2
     assert "roughness" in capsys.readouterr().err
+
+
+def test_ctrl_c_during_a_pooled_run_exits_130_with_the_reason_and_no_traceback(tmp_path):
+    """SIGINT to the whole process group, as a terminal sends it, once the sweep is under way."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    cmd = [sys.executable, "-m", "kw_sim_node.walker.cli", "rough-terrain", "--trials", "100000", "--workers", "2",
+           "--png", str(tmp_path / "rough.png")]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None and len(psutil.Process(proc.pid).children(recursive=True)) < 2:
+            time.sleep(0.1)  # until its pool's workers run
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "kw_walker rough-terrain: interrupted before it finished; nothing saved" in err
+    assert "Traceback" not in err and not (tmp_path / "rough.png").exists()

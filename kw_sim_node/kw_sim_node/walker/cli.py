@@ -405,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console entry point; returns the exit status (2 for bad input)."""
+    """Console entry point; returns the exit status (2 for bad input, 130 after Ctrl-C)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -413,6 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParameterError, ValueError, SweepError) as exc:
         print(f"kw_walker {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # basin says itself what it saved; the other commands save at their end
+        print(f"kw_walker {args.command}: interrupted before it finished; nothing saved", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
