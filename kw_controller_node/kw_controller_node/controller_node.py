@@ -69,7 +69,8 @@ PARAMETERS = (
     Param("debounce", 0.005, "s of board time: a closing of a switch this soon after its last accepted one "
           "is a bounce", limits=(0.0, 1.0)),
     Param("sync_max_age", 0.1, "s: the oldest a heel strike may be (board time to handling) and still tell an "
-          "armed, syncing controller which pair stands", limits=(0.001, 1.0)),
+          "armed, syncing controller which pair stands; an older closing while walking is the doubt LATE_EVENT",
+          limits=(0.001, 1.0)),
     Param("heartbeat_timeout", 0.05, "s without a board heartbeat before the link is lost, and the most the "
           "adapter's loop may run late before HOST_STALL (serial, can)", limits=(0.02, 10.0)),
     Param("clutch_timeout", 0.1, "s after a clutch command by which the board must report it applied, else "

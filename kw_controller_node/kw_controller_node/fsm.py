@@ -19,7 +19,8 @@ Rules (also in ``docs/board-protocol.md``):
   been followed by a landing of the other pair that is still on its way.
 * **Fail safe on doubt.** A fault that leaves the machine unsure of who stands (a lost event, a
   board restart, a sequence that contradicts itself, a duplicate storm, the board in its safe
-  state, a clutch that is not what was commanded, a stalled host, a clock that runs backwards:
+  state, a clutch that is not what was commanded, a stalled host, a clock that runs backwards, a
+  closing that reaches the walking machine more than ``sync_max_age_us`` after it happened:
   :meth:`doubt`) takes a walking machine to ``SYNCING``: both engaged until the next heelstrike.
   A lost link takes it to ``LINK_LOST`` (both engaged) and, when the link is back
   (:meth:`link_up`), to ``SYNCING``.
@@ -124,6 +125,7 @@ class FaultKind(IntEnum):
     BOARD_SAFE_STATE = 9  # the board says it holds its safe state (it stopped hearing the host): doubt
     CLUTCH_MISMATCH = 10  # the clutches the board applied differ from the command: doubt
     HOST_STALL = 11  # the host's own loop ran late (the board may have gone safe meanwhile): doubt
+    LATE_EVENT = 12  # a closing reached the walking machine more than sync_max_age after it happened: doubt
 
     @property
     def doubt(self) -> bool:
@@ -133,7 +135,7 @@ class FaultKind(IntEnum):
 
 DOUBTS = frozenset({FaultKind.CLOCK_BACKWARDS, FaultKind.EVENTS_LOST, FaultKind.BOARD_RESTART,
                     FaultKind.SEQUENCE_MISMATCH, FaultKind.DUPLICATE_STORM, FaultKind.BOARD_SAFE_STATE,
-                    FaultKind.CLUTCH_MISMATCH, FaultKind.HOST_STALL})
+                    FaultKind.CLUTCH_MISMATCH, FaultKind.HOST_STALL, FaultKind.LATE_EVENT})
 
 
 class Outcome(IntEnum):
@@ -185,7 +187,8 @@ class ClutchFsm:
         debounce_us: the debounce window in microseconds of board time (>= 0).
         sync_max_age_us: the oldest a heelstrike may be (from the board's time of it to its
             handling) and still end a ``SYNCING``: an older one may have been followed by a landing
-            of the other pair that is still on its way (a stalled wire or host delivers in bursts).
+            of the other pair that is still on its way (a stalled wire or host delivers in bursts);
+            also the oldest any closing may be for a walking machine to act on it (``LATE_EVENT``).
     """
 
     def __init__(self, debounce_us: int = 5000, sync_max_age_us: int = 100_000) -> None:
@@ -263,6 +266,10 @@ class ClutchFsm:
         if not self._state.walking:
             self.counters.ignored += 1
             return self._go(self._state, Outcome.IGNORED)
+        if age_us > self.sync_max_age_us:
+            # Acted on now, a late closing commands what was right when it happened: a heelstrike
+            # from before a host stall would release the pair that has stood since.
+            return self.doubt(FaultKind.LATE_EVENT)
         return self._walking_close(switch)
 
     def _walking_close(self, switch: Switch) -> Reaction:

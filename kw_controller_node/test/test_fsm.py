@@ -192,3 +192,22 @@ def test_only_a_fresh_landing_ends_syncing() -> None:
     assert r.outcome is Outcome.SYNCED and r.command == ClutchCommand(inner=False, outer=True)
     with pytest.raises(FsmError, match="sync_max_age_us"):
         ClutchFsm(sync_max_age_us=0)
+
+
+@pytest.mark.parametrize("state", [FsmState.WAIT_INNER_KNEE, FsmState.WAIT_INNER_HEEL,
+                                   FsmState.WAIT_OUTER_KNEE, FsmState.WAIT_OUTER_HEEL])
+def test_a_late_closing_while_walking_releases_nothing(state) -> None:
+    """A host that stalled delivers its backlog late: the awaited closing, 2 s old, would release
+    the pair that has stood since (a compass step under the board's safe state). It is a doubt."""
+    fsm = walking(state)
+    fsm.sync_max_age_us = 100_000
+    r = fsm.on_switch(state.awaited_switch, True, 3_000_000, age_us=2_000_000)
+    assert r.fault is FaultKind.LATE_EVENT and r.state is FsmState.SYNCING and fsm.command == BOTH
+    # The rest of the backlog is old too: ignored; a fresh landing walks again.
+    assert fsm.on_switch(Switch.foot(state.swing_pair), True, 3_500_000, age_us=1_500_000).outcome is Outcome.IGNORED
+    r = fsm.on_switch(Switch.foot(state.swing_pair.other()), True, 5_000_000, age_us=1_000)
+    assert r.outcome is Outcome.SYNCED and fsm.state is FsmState.swing_start(state.swing_pair)
+    # Just inside the bound, a closing is acted on as ever.
+    fresh = walking(state)
+    fresh.sync_max_age_us = 100_000
+    assert fresh.on_switch(state.awaited_switch, True, 3_000_000, age_us=100_000).outcome is Outcome.ACCEPTED
