@@ -10,7 +10,6 @@ into the simulation, so a walk of 30 steps is 120 round trips without a miss.
 """
 from __future__ import annotations
 
-import importlib.util
 import signal
 import time
 from dataclasses import dataclass
@@ -23,11 +22,6 @@ from test_controller_node import (
 
 WALK_STEPS = 30
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
-
-
-def sim_node_reason() -> str:
-    """Empty if kw_sim_node's node is installed, else why the walk cannot run."""
-    return "" if importlib.util.find_spec("kw_sim_node.sim_node") else "kw_sim_node.sim_node is not there yet"
 
 
 class Gait:
@@ -57,7 +51,7 @@ class Gait:
 def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> None:
     """30 steps without a fall with the controller in the loop; with the controller stopped, a fall
     within a few steps."""
-    reason = sim_node_reason() or (private_netns_reason() if wire == "can" else "")
+    reason = private_netns_reason() if wire == "can" else ""
     if reason:
         pytest.skip(reason)
     if wire == "can":
@@ -129,8 +123,6 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     """The controller dies mid-walk and a new one starts: it is disarmed (both clutches engaged,
     the walker goes on as a compass gait, scuffs ignored); armed, it releases no clutch before the
     next heel strike, and then walks the kneed gait again."""
-    if sim_node_reason():
-        pytest.skip(sim_node_reason())
     from kw_msgs.msg import SwitchEvent
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -178,8 +170,6 @@ def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -
     clutches by itself; running again, the controller reports its own stall and the board's safe
     state, holds both clutches engaged, and walks again from a fresh landing. The walker never
     buckles a knee (scuffs ignored: the stalled walker is a compass gait)."""
-    if sim_node_reason():
-        pytest.skip(sim_node_reason())
     walk = armed_walk(processes, ros_client, tmp_path)
     gait, watch, emulator, controller, sim = walk.gait, walk.watch, walk.emulator, walk.controller, walk.sim
     steps_before = watch.state.steps

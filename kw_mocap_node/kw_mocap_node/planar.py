@@ -583,14 +583,6 @@ def default_skeleton_map(subject: str = "Walker") -> SkeletonMap:
     )
 
 
-def pair_angles(planar: PlanarData) -> tuple[np.ndarray, np.ndarray]:
-    """Thigh and shank angles of the (inner, outer) pairs: two arrays of shape (n, 2)."""
-    q = planar.q
-    inner = q[:, [LINK_INDEX["inner_thigh"], LINK_INDEX["inner_shank"]]]
-    outer = q[:, [LINK_INDEX["outer_thigh"], LINK_INDEX["outer_shank"]]]
-    return inner, outer
-
-
 def rotation_about_vertical(points: np.ndarray, phi: float) -> np.ndarray:
     """Rotate (..., 3) points (z up) about the vertical by ``phi`` rad."""
     return np.asarray(points) @ _rotz(phi).T
@@ -611,7 +603,6 @@ __all__: Sequence[str] = (
     "link_angle",
     "load_skeleton_map",
     "map_references",
-    "pair_angles",
     "project",
     "rotation_about_vertical",
     "skeleton_map_from_mapping",

@@ -61,14 +61,3 @@ def joint_velocities(dq: Sequence[float], stance: LegPair) -> list[float]:
     The maps are linear, so the rates map exactly as the angles do.
     """
     return joint_positions(dq, stance)
-
-
-def model_angles(positions: Sequence[float], stance: LegPair) -> tuple[float, float, float]:
-    """Invert :func:`joint_positions`: (q1, q2, q3) from joint positions in ``JOINT_NAMES`` order.
-
-    The stance pair's knee is taken as given (it should be 0); only its hip enters q1.
-    """
-    inner_hip, inner_knee, outer_hip, outer_knee = positions
-    if stance is LegPair.INNER:
-        return inner_hip, outer_hip, outer_hip - outer_knee
-    return outer_hip, inner_hip, inner_hip - inner_knee

@@ -22,7 +22,7 @@ from .params import MODELS, WalkerParams, validate
 __all__ = [
     "SimConfig", "Phase", "EventType", "FallReason", "Event", "Samples", "WalkerState", "Walker",
     "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "state_from_reduced", "reduced_from_state",
-    "step_once", "energies",
+    "energies",
 ]
 
 INTEGRATORS = ("accurate", "thesis")
@@ -601,8 +601,3 @@ class StepMapper:
                                       self._segs, self._evs)
         ok = status == C.ST_HEELS and int(st[C.S_PHASE]) != D.FALLEN
         return StepResult(ok=ok, y=st[0:6].copy(), events=self._evs[:n_ev].copy())
-
-
-def step_once(y0: Sequence[float], params: WalkerParams, config: SimConfig) -> StepResult:
-    """One walking step from y0 (convenience wrapper around StepMapper)."""
-    return StepMapper(params, config).step(np.asarray(y0, dtype=np.float64))

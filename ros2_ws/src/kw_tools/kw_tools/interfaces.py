@@ -51,12 +51,6 @@ def import_type(type_name: str) -> type:
         raise InterfaceError(f"cannot import interface type {type_name!r}: {error}") from error
 
 
-def type_name_of(msg_class: type) -> str:
-    """The ``pkg/msg/Type`` name of a message class."""
-    package, kind = msg_class.__module__.split(".")[:2]
-    return f"{package}/{kind}/{msg_class.__name__}"
-
-
 def ament_prefixes() -> list[Path]:
     """The ament prefixes to search: AMENT_PREFIX_PATH's, then ``sys.prefix`` if it is not one of them."""
     prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
