@@ -31,7 +31,6 @@ import pytest
 
 from harness import socat_pty_pair
 from test_controller_node import TIMEOUT, Watch, start_controller, start_emulator, status_values
-from test_hil_walk import sim_node_reason
 
 FOOT_SWITCH = {0: 1, 1: 3}  # leg pair -> SwitchEvent.SWITCH_*_FOOT
 EMULATOR = "kw_board_emulator"
@@ -186,8 +185,6 @@ def diagnostic_values(watch: Watch) -> dict:
 @pytest.mark.parametrize("wire", ["serial", "can"])
 def test_faults_never_release_a_stance_clutch(wire, processes, ros_client, tmp_path) -> None:
     """Every fault is counted under its reason, and the pair that landed last stays engaged throughout."""
-    if sim_node_reason():
-        pytest.skip(sim_node_reason())
     watch = Watch(ros_client)
     streams = Streams()
     streams.subscribe(ros_client)
