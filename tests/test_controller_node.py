@@ -208,11 +208,13 @@ def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None
     watch.until(lambda: sum(c.trigger_board_time_us > 0 for c in watch.commands) == 5, "five caused commands")
     s = watch.state
     assert (s.fsm_state, s.switch_events, s.faults, s.falls, s.bad_frames) == (INNER_KNEE, 4, 0, 0, 0)
-    if s.frames_rejected:  # name the rule that refused it (diagnostics come at 1 Hz)
-        watch.until(lambda: watch.status("board link") is not None, "diagnostics")
+    # A frame the board sent before the connection's first heartbeat reached the host is refused
+    # (NOT_SYNCED), as the rules say, when the host opens a port the board already talks on: no
+    # other rule may have refused anything (diagnostics name the rule; they come at 1 Hz).
+    watch.until(lambda: watch.status("board link") is not None, "diagnostics")
     rejected = {k: v for k, v in status_values(watch.status("board link")).items()
-                if k.startswith("rejected_") and v != "0"} if s.frames_rejected else {}
-    assert (s.frames_rejected, s.events_lost) == (0, 0), rejected
+                if k.startswith("rejected_") and k != "rejected_not_synced" and v != "0"}
+    assert not rejected and s.events_lost == 0, (rejected, s.events_lost)
     assert tuple(s.clutch_engaged) == START_CLUTCHES and s.last_fault == ""
     assert 0 < s.last_latency < 1.0
 
