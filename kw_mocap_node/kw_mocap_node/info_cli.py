@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Sequence
 
 from kw_mocap_node.planar import SkeletonMapError, skeleton_map_template
-from kw_mocap_node.trial import add_reader_options, capture_report, load_trial, reader_options
+from kw_mocap_node.trial import add_reader_options, capture_report, reader_options, trial_from_capture
 from kw_mocap_node.vicon import ViconFile, ViconFormatError, missing_frames, read_capture
 
 
@@ -62,8 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.map_template.write_text(skeleton_map_template(capture), encoding="utf-8")
             print(f"wrote the skeleton map template {args.map_template}: fill in its FILL_IN fields")
         if args.map:
-            trial = load_trial(args.file, args.map, **reader_options(args))
-            kin = trial.kin
+            kin = trial_from_capture(capture, args.map).kin  # the file read once
             print(f"{args.map} fits: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.events)} events, "
                   f"{len(kin.swing_phases())} swing phases")
         for line in capture_report(capture):

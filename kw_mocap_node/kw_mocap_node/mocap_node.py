@@ -92,7 +92,7 @@ class MocapNode(Node):
         declare_all(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._validate)
 
-        self._smap = self._load_map(self.get_parameter("skeleton_map").value)
+        self._smap = resolve_map(self.get_parameter("skeleton_map").value)
         self._pub_planar = self.create_publisher(PlanarMsg, "/mocap/planar", STREAM_QOS)
         self._pub_joints = self.create_publisher(JointState, "/mocap/joint_states", STREAM_QOS)
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
@@ -115,9 +115,6 @@ class MocapNode(Node):
         self.add_post_set_parameters_callback(self._applied)
 
     # --- parameters ---------------------------------------------------------------------------
-
-    def _load_map(self, path: str) -> SkeletonMap:
-        return resolve_map(path)
 
     def _load(self, path: str, smap: SkeletonMap, cutoff: float) -> Trial:
         """Read, fit and differentiate a file with the reader options in effect (raises LOAD_ERRORS)."""
@@ -143,7 +140,7 @@ class MocapNode(Node):
                 # The map and cutoff of this same call count; otherwise the ones in effect.
                 given = {q.name: q.value for q in params}
                 try:
-                    smap = self._load_map(given["skeleton_map"]) if "skeleton_map" in given else self._smap
+                    smap = resolve_map(given["skeleton_map"]) if "skeleton_map" in given else self._smap
                     self._checked = self._load(v, smap, given.get("cutoff", self.get_parameter("cutoff").value))
                 except LOAD_ERRORS as exc:
                     reason = f"parameter file: cannot replay {v}: {exc}"
@@ -162,7 +159,7 @@ class MocapNode(Node):
     def _applied(self, params: Sequence[Parameter]) -> None:
         for p in params:
             if p.name == "skeleton_map":
-                self._smap = self._load_map(p.value)
+                self._smap = resolve_map(p.value)
             elif p.name == "file" and p.value:
                 self._queue.insert(0, self._checked or p.value)
                 self._playing = False  # stop the current pass, start the new file

@@ -105,7 +105,15 @@ def load_trial(
     ViconFormatError (the file), SkeletonMapError (the map, or a map that does not fit the
     file: every missing marker with the closest present), ValueError, OSError.
     """
-    p = os.fspath(path)
-    capture = read_capture(p, **reader_options)
+    return trial_from_capture(read_capture(os.fspath(path), **reader_options), skeleton_map, cutoff, slope)
+
+
+def trial_from_capture(
+    capture: ViconFile,
+    skeleton_map: SkeletonMap | str | os.PathLike[str] | None = None,
+    cutoff: float | None = DEFAULT_CUTOFF_HZ,
+    slope: float = 0.0504,
+) -> Trial:
+    """Fit, project and differentiate a file already read (see :func:`load_trial`)."""
     kin = planar_kinematics(project(capture, resolve_map(skeleton_map)), cutoff=cutoff, slope=slope)
-    return Trial(p, capture, kin, capture_report(capture))
+    return Trial(capture.path, capture, kin, capture_report(capture))
