@@ -210,11 +210,15 @@ def test_stride_through_the_board(wire, processes, ros_client, tmp_path) -> None
     assert (s.fsm_state, s.switch_events, s.faults, s.falls, s.bad_frames) == (INNER_KNEE, 4, 0, 0, 0)
     # A frame the board sent before the connection's first heartbeat reached the host is refused
     # (NOT_SYNCED), as the rules say, when the host opens a port the board already talks on: no
-    # other rule may have refused anything (diagnostics name the rule; they come at 1 Hz).
-    watch.until(lambda: watch.status("board link") is not None, "diagnostics")
-    rejected = {k: v for k, v in status_values(watch.status("board link")).items()
-                if k.startswith("rejected_") and k != "rejected_not_synced" and v != "0"}
-    assert not rejected and s.events_lost == 0, (rejected, s.events_lost)
+    # other rule may have refused anything. Diagnostics (1 Hz) name the rule of every refusal.
+    def by_rule() -> dict[str, int]:
+        st = watch.status("board link")
+        values = {} if st is None else status_values(st)
+        return {k: int(v) for k, v in values.items() if k.startswith("rejected_") and v != "0"}
+
+    watch.until(lambda: sum(by_rule().values()) >= s.frames_rejected, "diagnostics naming every refused frame")
+    others = {k: n for k, n in by_rule().items() if k != "rejected_not_synced"}
+    assert not others and s.events_lost == 0, (others, s.events_lost)
     assert tuple(s.clutch_engaged) == START_CLUTCHES and s.last_fault == ""
     assert 0 < s.last_latency < 1.0
 
