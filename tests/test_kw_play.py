@@ -64,10 +64,8 @@ def test_record_play_record_gives_the_same_messages(processes, ros_client, tmp_p
     assert re.search(r"recording /walker/events \[kw_msgs/msg/GaitEvent\] \(reliable", again.log()), again.log()
 
 
-def test_clock_follows_the_bag_time_and_a_single_file_plays(processes, ros_client, tmp_path):
-    from rosgraph_msgs.msg import Clock
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
+def _events_bag(processes, ros_client, tmp_path: Path) -> Path:
+    """A single-file bag of 100 /walker/events published at 50 Hz (reliable)."""
     bag = tmp_path / "events.mcap"
     recorder = processes.start("kw_record", "kw_record", "/walker/events", "-o", str(bag))
     wait_for_recorder(ros_client, recorder)
@@ -75,6 +73,14 @@ def test_clock_follows_the_bag_time_and_a_single_file_plays(processes, ros_clien
                           "--rate", "50", "--count", "100", "--wait-subscribers", "1", "--settle", "1.0")
     wait_until(lambda: not pub.running(), 60.0, "the publisher to finish")
     recorder.stop_and_check()
+    return bag
+
+
+def test_clock_follows_the_bag_time_and_a_single_file_plays(processes, ros_client, tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    bag = _events_bag(processes, ros_client, tmp_path)
     stamps = _log_times(bag, "/walker/events")
     assert len(stamps) == 100
 
@@ -101,3 +107,25 @@ def test_missing_bag_and_unknown_topic_are_refused_with_the_reason(processes, tm
     broken.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
     result = processes.run("kw_play", str(broken), timeout=60.0)
     assert result.returncode == 1 and "cannot read the bag" in result.stderr, result
+
+
+def test_a_subscriber_that_never_acknowledges_the_end_makes_kw_play_fail(processes, ros_client, tmp_path):
+    """A reliable subscriber stopped mid-play (SIGSTOP) cannot have the last messages: kw_play says
+    so and exits 1 once its wait for acknowledgements is over, instead of ending as if all arrived."""
+    import signal
+
+    bag = _events_bag(processes, ros_client, tmp_path)
+    again = processes.start("kw_record_again", "kw_record", "/walker/events", "-o", str(tmp_path / "again.mcap"))
+    wait_for_recorder(ros_client, again)
+    player = processes.start("kw_play", "kw_play", str(bag), "--wait", "4")
+    wait_until(lambda: "recording /walker/events" in again.log(), 60.0, "the second recorder to subscribe")
+    wait_until(lambda: "playing /walker/events" in player.log(), 60.0, "kw_play to start")
+    again.process.send_signal(signal.SIGSTOP)
+    try:
+        wait_until(lambda: not player.running(), 60.0, "kw_play to give up waiting")
+    finally:
+        again.process.send_signal(signal.SIGCONT)
+    assert player.stop() == 1, player.log()
+    assert "not every subscriber acknowledged every message of /walker/events within 10 s" in player.log()
+    assert re.search(r"/walker/events\s+100\b", player.log()), player.log()  # the summary is still printed
+    again.stop_and_check()

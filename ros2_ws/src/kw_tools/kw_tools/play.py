@@ -13,7 +13,8 @@ given). Before the first message, kw_play waits ``--wait`` s for subscribers to 
 publishers, then up to 5 s more until every subscription the graph shows is matched, so that the
 first messages are not lost to discovery, and at the end up to 10 s for reliable subscribers to
 acknowledge every message, so that the last ones are not lost either. At the end (or on Ctrl-C) it prints the messages
-played per topic and exits 0; a missing or unreadable bag, or a topic not in it, exits 1.
+played per topic and exits 0; a missing or unreadable bag, a topic not in it, or a reliable
+subscriber that did not acknowledge every message by the end exits 1.
 """
 from __future__ import annotations
 
@@ -102,15 +103,16 @@ def _wait_for_subscribers(node: Node, played: dict[str, _Played], wait: float) -
         rclpy.spin_once(node, timeout_sec=0.05)
 
 
-def _wait_for_acknowledgements(played: dict[str, _Played]) -> None:
+def _wait_for_acknowledgements(played: dict[str, _Played]) -> list[str]:
     """Wait (at most ACK_TIMEOUT s in all) until reliable subscribers acknowledged every message,
-    so that the last ones are not lost with the publishers; say which topics are still unacked."""
+    so that the last ones are not lost with the publishers; the topics still unacknowledged."""
     deadline = time.monotonic() + ACK_TIMEOUT
+    unacked = []
     for topic, target in played.items():
         left = max(deadline - time.monotonic(), 0.0)
         if not target.publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-            print(f"kw_play: {topic}: not every subscriber acknowledged every message within "
-                  f"{ACK_TIMEOUT:g} s", file=sys.stderr, flush=True)
+            unacked.append(topic)
+    return unacked
 
 
 def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | None, loop: bool,
@@ -121,6 +123,7 @@ def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | 
     reader = open_bag(path)
     started = time.monotonic()
     played: dict[str, _Played] = {}
+    unacked: list[str] = []
     try:
         in_bag = sorted({c.topic for c in reader.connections})
         missing = [t for t in topics or [] if t not in in_bag]
@@ -149,7 +152,7 @@ def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | 
                     _play_once(reader, connections, played, rate, clock, clock_rate)
                     if not loop:
                         break
-                _wait_for_acknowledgements(played)
+                unacked = _wait_for_acknowledgements(played)
             except KeyboardInterrupt:
                 pass
     finally:
@@ -161,6 +164,10 @@ def play(path: Path, topics: list[str] | None, rate: float, clock_rate: float | 
             width = max(len(t) for t in played)
             lines += [f"  {t:<{width}}  {p.count:>8}" for t, p in sorted(played.items())]
             print("\n".join(lines), flush=True)
+    if unacked:  # a reliable subscriber may have lost the last messages
+        print(f"kw_play: not every subscriber acknowledged every message of {', '.join(unacked)} within "
+              f"{ACK_TIMEOUT:g} s", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 
