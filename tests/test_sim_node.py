@@ -2,6 +2,8 @@
 clock, services, parameters, clutch mode, and a clean SIGINT."""
 from __future__ import annotations
 
+import time
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -41,8 +43,6 @@ class Recorder:
 
     def drain(self, client, quiet: float = 0.5, timeout: float = 30.0) -> None:
         """Spin until nothing arrived for ``quiet`` s (a paused node's backlog has all come in)."""
-        import time
-
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             before = self.total()
@@ -55,6 +55,35 @@ class Recorder:
         from kw_msgs.msg import GaitEvent
 
         return [e for e in self.events if e.type == GaitEvent.HEEL_STRIKE]
+
+
+def _sampled_intervals(rec: Recorder) -> list[tuple[tuple[float, float], np.ndarray]]:
+    """The total energy of the states received strictly between two consecutive events, for
+    every interval holding more than ten of them."""
+    event_times = sorted(_t(e.header.stamp) for e in rec.events)
+    state_t = np.array([_t(s.header.stamp) for s in rec.states])
+    total = np.array([s.total_energy for s in rec.states])
+    intervals = []
+    for t0, t1 in zip(event_times, event_times[1:]):
+        inside = (state_t > t0 + 1e-9) & (state_t < t1 - 1e-9)
+        if inside.sum() > 10:
+            intervals.append(((t0, t1), total[inside]))
+    return intervals
+
+
+def _every(period: float, condition: Callable[[], bool]) -> Callable[[], bool]:
+    """``condition``, evaluated at most once per ``period`` s (it is costly, and spin_until asks
+    after every message)."""
+    last = -float("inf")
+
+    def throttled() -> bool:
+        nonlocal last
+        if time.monotonic() - last < period:
+            return False
+        last = time.monotonic()
+        return condition()
+
+    return throttled
 
 
 def _library_fixed_point():
@@ -78,6 +107,10 @@ def test_walks_publishes_and_refuses_bad_input(processes, ros_client):
     sim = processes.start("kw_sim_node", "kw_sim_node", "--ros-args", "-p", "real_time_factor:=2.0")
     ros_client.wait_for_topics(["/joint_states", "/walker/events"], timeout=START_TIMEOUT)
     ros_client.spin_until(lambda: len(rec.heel_strikes()) >= 7, 60.0, "7 heel strikes")
+    # /walker/state is keep-last 10, so a slow receiver under load loses samples: wait until
+    # ten event intervals hold enough states to judge, however many steps that takes.
+    ros_client.spin_until(_every(0.25, lambda: len(_sampled_intervals(rec)) >= 10), 60.0,
+                          "10 sampled event intervals")
     ros_client.spin_for(0.5)  # the other topics of the same instants may still be on their way
 
     assert len(rec.joints) >= 1000
@@ -102,14 +135,10 @@ def test_walks_publishes_and_refuses_bad_input(processes, ros_client):
     # Energy is constant between events: compare the states inside each interval.
     event_times = sorted(_t(e.header.stamp) for e in rec.events)
     state_t = np.array([_t(s.header.stamp) for s in rec.states])
-    total = np.array([s.total_energy for s in rec.states])
-    checked = 0
-    for t0, t1 in zip(event_times, event_times[1:]):
-        inside = (state_t > t0 + 1e-9) & (state_t < t1 - 1e-9)
-        if inside.sum() > 10:
-            assert np.ptp(total[inside]) < 1e-7 * abs(np.mean(total[inside])) + 1e-9, (t0, t1)
-            checked += 1
-    assert checked >= 10
+    intervals = _sampled_intervals(rec)
+    assert len(intervals) >= 10
+    for (t0, t1), energy in intervals:
+        assert np.ptp(energy) < 1e-7 * abs(np.mean(energy)) + 1e-9, (t0, t1)
     # States are on the exact publish grid, in order.
     grid = state_t * 1000.0
     assert np.allclose(grid, np.round(grid), atol=1e-6) and np.all(np.diff(state_t) > 0)
