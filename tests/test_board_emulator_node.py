@@ -48,7 +48,10 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
     services act; SIGINT exits 0 and removes the port link."""
     watch = Watch(ros_client)
     port = str(tmp_path / "ttyKW")
-    emu = processes.start("emulator", "kw_board_emulator", "--ros-args", "-p", f"port_link:={port}")
+    # The interlock's age limit at its most generous (ROS hops under load); its rules are
+    # kw_controller_node/test/test_interlock.py's.
+    emu = processes.start("emulator", "kw_board_emulator", "--ros-args", "-p", f"port_link:={port}",
+                          "-p", "release_max_age:=10.0")
     wait_until(lambda: os.path.islink(port) or not emu.running(), TIMEOUT, f"the link {port}")
     assert os.readlink(port).startswith("/dev/pts/")
     watch.wait_clutches((True, True), "the board's initial state (safe, transient local)")
@@ -70,7 +73,7 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
         assert adapter.sync_counters.events_lost == 0
 
         n = len(watch.clutch_states)
-        seq = adapter.send_clutch_command(ClutchCommand(inner=False, outer=True))
+        seq = adapter.send_clutch_command(ClutchCommand(inner=False, outer=True), cause=got[3])  # outer landed
         assert seq is not None
         watch.until(lambda: len(watch.clutch_states) > n, "the command applied")
         assert watch.clutches() == (False, True) and watch.clutch_states[-1].command_sequence == seq
@@ -83,10 +86,17 @@ def test_emulator_node_over_its_pty(processes, ros_client, tmp_path) -> None:
             result = watch.set_parameter(name, value, node="kw_board_emulator")
             assert not result.successful and result.reason, (name, value)
         assert watch.set_parameter("clutch_delay", 0.3, node="kw_board_emulator").successful
-        seq = adapter.send_clutch_command(ClutchCommand(inner=True, outer=False))
+        watch.switch(int(Switch.INNER_FOOT), True)
+        (inner_landed,) = drain(events, SwitchReceived, 1)
+        seq = adapter.send_clutch_command(ClutchCommand(inner=True, outer=False), cause=inner_landed)
         ack = ack_of(events, seq)
         assert 0.3 <= ack.rtt_s < 0.3 + 5.0
         watch.until(lambda: watch.clutches() == (True, False), "the delayed command applied")
+        # A release no landing corroborates is refused: the clutch stays engaged, and the board says why.
+        seq = adapter.send_clutch_command(ClutchCommand(inner=False, outer=False))
+        assert ack_of(events, seq).ack.clutches == ClutchCommand(True, False)
+        wait_until(lambda: "release refused: command" in emu.log(), TIMEOUT, "the refusal on the console")
+        assert "INNER kept engaged: a release without the landing that caused it" in emu.log()
 
         # Every board frame corrupted: the adapter counts bad frames and loses the link; then back.
         bad_before = adapter.stats.bad_frames

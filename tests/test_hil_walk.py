@@ -165,33 +165,53 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
     emulator.stop_and_check()
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "open safety problem: in about 1 of 3 full CI runs the stance knee buckles within 2 ms of the controller "
-    "resuming from its 2 s SIGSTOP (fault BOARD_SAFE_STATE then HOST_STALL logged, no LATE_EVENT), so the "
-    "walker falls and never walks again; not reproduced alone; cause not found yet"))
 def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -> None:
-    """The controller process is stopped for 2 s mid-walk (SIGSTOP): its board engages both
-    clutches by itself; running again, the controller reports its own stall and the board's safe
-    state, holds both clutches engaged, and walks again from a fresh landing. The walker never
-    buckles a knee (scuffs ignored: the stalled walker is a compass gait)."""
+    """The controller process is stopped mid-walk (SIGSTOP): once for 2 s at no particular moment,
+    then six times for 0.8 s the moment a foot lands (0 to 2.5 ms after the simulator publishes
+    it), i.e. while the controller handles that landing and may have decided a release it has not
+    written yet. Each time its board engages both clutches by itself; running again, the
+    controller reports its own stall and the board's safe state, holds both clutches engaged, and
+    walks again from a fresh landing; a release decided before the stall and written after it is
+    refused by the board (its landings show the pair has landed since). The walker never buckles
+    a knee (scuffs ignored: the stalled walker is a compass gait)."""
+    from kw_msgs.msg import SwitchEvent
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
     walk = armed_walk(processes, ros_client, tmp_path)
     gait, watch, emulator, controller, sim = walk.gait, walk.watch, walk.emulator, walk.controller, walk.sim
-    steps_before = watch.state.steps
-    controller.process.send_signal(signal.SIGSTOP)
-    try:
-        ros_client.spin_for(2.0)
-        assert watch.clutches() == SAFE, "the board did not take its safe state while its host was stopped"
-    finally:
-        controller.process.send_signal(signal.SIGCONT)
+    landing_stop = {"armed": False, "delay": 0.0}
+
+    def on_switch(msg) -> None:
+        if landing_stop["armed"] and msg.closed and msg.switch_id in (SwitchEvent.SWITCH_INNER_FOOT,
+                                                                      SwitchEvent.SWITCH_OUTER_FOOT):
+            time.sleep(landing_stop["delay"])
+            controller.process.send_signal(signal.SIGSTOP)
+            landing_stop["armed"] = False
+
+    ros_client.node.create_subscription(SwitchEvent, "/board/switches", on_switch,
+                                        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
     def faults() -> dict[str, str]:
         st = watch.status("state machine")
         return {} if st is None else status_values(st)
 
-    watch.until(lambda: int(faults().get("faults_host_stall", 0)) >= 1
-                and int(faults().get("faults_board_safe_state", 0)) >= 1, "the stall and the board's safe state counted")
-    watch.until(lambda: watch.state.steps >= steps_before + 3, "walking again under the controller", timeout=60.0)
-    assert not gait.falls, gait.falls
+    for stall in range(7):
+        steps_before = watch.state.steps
+        if stall == 0:
+            controller.process.send_signal(signal.SIGSTOP)
+        else:
+            landing_stop.update(armed=True, delay=0.0005 * (stall - 1))
+            ros_client.spin_until(lambda: not landing_stop["armed"], 30.0, "a landing to stop the controller at")
+        try:
+            ros_client.spin_for(2.0 if stall == 0 else 0.8)
+            assert watch.clutches() == SAFE, "the board did not take its safe state while its host was stopped"
+        finally:
+            controller.process.send_signal(signal.SIGCONT)
+        watch.until(lambda: int(faults().get("faults_host_stall", 0)) > stall
+                    and int(faults().get("faults_board_safe_state", 0)) > stall,
+                    f"stall {stall}: the stall and the board's safe state counted")
+        watch.until(lambda: watch.state.steps >= steps_before + 3, f"stall {stall}: walking again", timeout=60.0)
+        assert not gait.falls, (stall, gait.falls, controller.log()[-3000:], emulator.log()[-2000:])
     controller.stop_and_check()
     sim.stop_and_check()
     emulator.stop_and_check()

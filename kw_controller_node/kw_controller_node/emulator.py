@@ -3,7 +3,8 @@
 :class:`BoardEmulator` turns switch edges (:meth:`BoardEmulator.switch`, which the ROS emulator
 node calls for each simulator switch event) into board frames, applies the clutch commands it
 receives (reported through the ``on_clutch`` callback, which the node maps onto the simulator's
-clutch topic) and acknowledges them, sends its heartbeat, and falls back to the safe state (both
+clutch topic) and acknowledges them, releasing a clutch only when its own landings corroborate the
+release (:mod:`kw_controller_node.protocol.interlock`), sends its heartbeat, and falls back to the safe state (both
 clutches engaged) when the host's heartbeat stops. It can inject faults into what it sends and
 delay what it applies (:class:`FaultInjection`, seeded, so a fault test is repeatable), stall its
 transmissions (:meth:`BoardEmulator.stall`) and restart (:meth:`BoardEmulator.reset`).
@@ -33,6 +34,7 @@ import can
 from kw_controller_node.boards.base import LinkDown
 from kw_controller_node.boards.can_board import make_bus
 from kw_controller_node.protocol import can_frames, serial_frames
+from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US, ReleaseInterlock
 from kw_controller_node.protocol.messages import (
     U8, U16, U32, BoardHeartbeat, ClutchAck, ClutchCommandMsg, HostHeartbeat, Message, SwitchEvent)
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
@@ -349,6 +351,7 @@ class EmulatorStats:
     resets: int = 0
     send_failures: int = 0  # no reader, or the wire is gone
     commands: int = 0
+    releases_refused: int = 0  # releases the interlock kept engaged (protocol/interlock.py)
     heartbeats_rx: int = 0
     host_losses: int = 0
     bad_frames_rx: int = 0
@@ -364,19 +367,26 @@ class BoardEmulator:
     Args:
         link: the wire.
         on_clutch: called (on an emulator thread) each time the clutches change.
+        on_refusal: called (on an emulator thread) with the reason each time the interlock keeps a
+            clutch engaged that a command released.
         faults: injected faults.
         heartbeat_period: seconds between board heartbeats.
         host_timeout: seconds without a host frame before the board holds the safe state.
+        release_max_age: seconds: the oldest a landing may be when a release it causes arrives
+            (:class:`~kw_controller_node.protocol.interlock.ReleaseInterlock`).
     """
 
     def __init__(self, link: EmulatorLink, *, on_clutch: Optional[ClutchCallback] = None,
+                 on_refusal: Optional[Callable[[str], None]] = None,
                  faults: FaultInjection = FaultInjection(), heartbeat_period: float = 0.01,
-                 host_timeout: float = 0.05, boot: Optional[int] = None) -> None:
-        if not heartbeat_period > 0 or not host_timeout > 0:
-            raise ValueError(f"heartbeat_period and host_timeout must be > 0 s, got {heartbeat_period!r}, "
-                             f"{host_timeout!r}")
+                 host_timeout: float = 0.05, boot: Optional[int] = None,
+                 release_max_age: float = DEFAULT_RELEASE_MAX_AGE_US * 1e-6) -> None:
+        if not heartbeat_period > 0 or not host_timeout > 0 or not release_max_age > 0:
+            raise ValueError(f"heartbeat_period, host_timeout and release_max_age must be > 0 s, got "
+                             f"{heartbeat_period!r}, {host_timeout!r}, {release_max_age!r}")
         self.link = link
         self.on_clutch = on_clutch
+        self.on_refusal = on_refusal
         self.faults = faults
         self.heartbeat_period = heartbeat_period
         self.host_timeout = host_timeout
@@ -384,6 +394,8 @@ class BoardEmulator:
         self.clutches = SAFE_CLUTCHES
         self.applied_seq: Optional[int] = None  # seq of the last command applied (set before on_clutch)
         self.safe_state = True  # until the host is heard, the board holds both clutches
+        self.release_max_age_us = round(release_max_age * 1e6)
+        self.interlock = ReleaseInterlock(self.release_max_age_us)
         self._rng = random.Random(faults.seed)
         # A real board keeps a boot counter in non-volatile memory; the emulator starts anywhere.
         self.boot = random.randrange(U8 + 1) if boot is None else boot & U8
@@ -473,6 +485,7 @@ class BoardEmulator:
             self._last_release = self._stall_until = 0.0
             self._held = []
             self._history.clear()
+            self.interlock = ReleaseInterlock(self.release_max_age_us)  # the landings of the last boot are gone
             self._host_seen = None
             self.applied_seq = None
             self.stats.resets += 1
@@ -487,6 +500,7 @@ class BoardEmulator:
             event = SwitchEvent(Switch(switch), bool(closed), self.now_us() if t_us is None else t_us & U32, seq,
                                 self.boot)
             self.stats.switch_events += 1
+            self.interlock.saw(event)
             self._to_host(event)
         return event
 
@@ -570,6 +584,18 @@ class BoardEmulator:
             self.on_clutch(msg.command, t_us)
         self._to_host(ClutchAck(msg.seq, msg.command, t_us, self.boot))
 
+    def _interlocked(self, msg: ClutchCommandMsg) -> ClutchCommandMsg:
+        """``msg`` as the interlock lets it through, judged on arrival (a slow actuator, as
+        ``clutch_delay`` makes it, does not age the landing)."""
+        with self._send_lock:  # the landings and the clutches as the sending side leaves them
+            applied = self.interlock.judge(msg, self.clutches, self.now_us())
+        if applied == msg.command:
+            return msg
+        self.stats.releases_refused += 1
+        if self.on_refusal is not None:
+            self.on_refusal(self.interlock.last_refusal)
+        return dataclasses.replace(msg, command=applied)
+
     def _set_safe(self) -> None:
         self.safe_state = True
         if self.clutches != SAFE_CLUTCHES:
@@ -585,6 +611,7 @@ class BoardEmulator:
                     self.safe_state = False
                 if isinstance(msg, ClutchCommandMsg):
                     self.stats.commands += 1
+                    msg = self._interlocked(msg)
                     if self.faults.clutch_delay_s > 0:
                         self._schedule(time.monotonic() + self.faults.clutch_delay_s, lambda m=msg: self._apply(m))
                     else:

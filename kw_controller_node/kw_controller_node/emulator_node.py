@@ -10,7 +10,9 @@ serial and CAN adapters can be driven by the simulated walker:
   on one board clock.
 * ``/board/clutch_state`` (kw_msgs/ClutchState, reliable, transient local) out: the clutches as
   the board applies them (the commands received over the wire, after ``clutch_delay``; both
-  engaged when the host's heartbeat stops or the board is reset), published once at start too.
+  engaged when the host's heartbeat stops or the board is reset), published once at start too. A
+  release is applied only when the board's own landings corroborate it (``release_max_age``;
+  :mod:`kw_controller_node.protocol.interlock`).
   ``header.stamp`` is this node's ROS clock at the moment the board applied the state (not when
   it was published), ``board_time_us`` the board's clock then.
 * Fault injection, parameters settable while running (see
@@ -50,6 +52,7 @@ from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, s
 
 from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS, clutch_state_msg
 from kw_controller_node.emulator import BoardEmulator, CanLink, EmulatorLink, FaultInjection, SerialPtyLink
+from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US
 from kw_controller_node.signals import ClutchCommand, Switch
 
 NODE_NAME = "kw_board_emulator"
@@ -71,6 +74,9 @@ PARAMETERS = (
     Param("heartbeat_period", 0.01, "s between board heartbeats", limits=(0.001, 1.0), read_only=True),
     Param("host_timeout", 0.05, "s without a host frame before the board engages both clutches by itself",
           limits=(0.01, 10.0), read_only=True),
+    Param("release_max_age", DEFAULT_RELEASE_MAX_AGE_US * 1e-6, "s: the oldest a landing may be when a clutch release it causes arrives; a "
+          "later release (or one its landing does not corroborate) is refused: the clutch stays engaged",
+          limits=(0.001, 10.0), read_only=True),
     Param("latency", 0.0, "s added to every board-to-host frame", limits=(0.0, 10.0)),
     Param("jitter", 0.0, "s, a uniform random delay in [0, jitter] added to every board-to-host frame",
           limits=(0.0, 10.0)),
@@ -114,8 +120,9 @@ class BoardEmulatorNode(Node):
         link, self.location = self._make_link()
         self.clutch_pub = self.create_publisher(ClutchStateMsg, "/board/clutch_state", CLUTCH_STATE_QOS)
         self._inbox: Inbox[tuple[ClutchCommand, int, int, Time]] = Inbox(self, self._publish_clutch)
-        self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, faults=self.faults,
-                                      heartbeat_period=value("heartbeat_period"), host_timeout=value("host_timeout"))
+        self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, on_refusal=self._on_refusal,
+                                      faults=self.faults, heartbeat_period=value("heartbeat_period"),
+                                      host_timeout=value("host_timeout"), release_max_age=value("release_max_age"))
         self.switch_sub = self.create_subscription(SwitchEventMsg, "/board/switches", self._on_switch, SWITCHES_QOS)
         self.create_service(Trigger, "~/stall", self._srv_stall)
         self.create_service(Trigger, "~/reset", self._srv_reset)
@@ -169,6 +176,9 @@ class BoardEmulatorNode(Node):
         # On an emulator thread: stamp now (when the board applied it), publish on the executor thread.
         seq = self.emulator.applied_seq
         self._inbox.put((clutches, 0 if seq is None else seq, t_us, self.get_clock().now()))
+
+    def _on_refusal(self, reason: str) -> None:
+        self.get_logger().warning(f"release refused: {reason}")
 
     def _publish_clutch(self, item: tuple[ClutchCommand, int, int, Time]) -> None:
         clutches, seq, t_us, applied = item

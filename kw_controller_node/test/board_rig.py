@@ -6,13 +6,14 @@ import os
 import queue
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Optional
 
 from kw_controller_node.boards.base import BoardAdapter
-from kw_controller_node.boards.events import AckReceived, BoardEvent, LinkChanged
+from kw_controller_node.boards.events import AckReceived, BoardEvent, LinkChanged, SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink
+from kw_controller_node.signals import ClutchCommand, LegPair, Switch
 
 _channels = itertools.count()
 TIMEOUT = 5.0  # generous: the machine stalls at times
@@ -51,6 +52,24 @@ class Rig:
             if ev.up == up:
                 return ev
 
+    def landing(self, pair: LegPair) -> SwitchReceived:
+        """The foot of ``pair`` lands: the board reports it; the host's event of it."""
+        sent = self.emulator.switch(Switch.foot(pair), True)
+        while True:
+            ev = self.next_event(SwitchReceived)
+            if ev.event == sent:
+                return ev
+
+    def command_after_landing(self, command: ClutchCommand) -> Optional[int]:
+        """Send ``command`` as the controller does: a release right after the landing of the other
+        pair, which the board reports first and the command names as its cause (the board's
+        interlock refuses any other release)."""
+        released = [pair for pair in LegPair if not command.engaged(pair)]
+        if not released:
+            return self.adapter.send_clutch_command(command)
+        (pair,) = released
+        return self.adapter.send_clutch_command(command, cause=self.landing(pair.other()))
+
     def wait(self, cond: Callable[[], bool], timeout: float = TIMEOUT) -> bool:
         """Poll ``cond`` until true or timeout."""
         deadline = time.monotonic() + timeout
@@ -72,5 +91,7 @@ def make_rig(kind: str, tmp_path, faults: FaultInjection = FaultInjection(), **a
         channel = f"kw-test-{os.getpid()}-{next(_channels)}"
         link = CanLink("virtual", channel)
         adapter = CanBoard("virtual", channel, events.put, **adapter_kw)
-    emulator = BoardEmulator(link, faults=faults, on_clutch=lambda c, t: clutches.append(c))
+    # The interlock's age limit as generous as the tests' timeout: these tests are about the wire;
+    # test_interlock.py holds the limit to its default.
+    emulator = BoardEmulator(link, faults=faults, on_clutch=lambda c, t: clutches.append(c), release_max_age=TIMEOUT)
     return Rig(emulator, adapter, events, clutches)

@@ -24,7 +24,7 @@ def test_switch_events_and_commands_round_trip(rig: Rig) -> None:
     assert [g.event for g in got] == sent
     # The board clock mapped onto the host clock is no later than the reception.
     assert all(g.board_host_ns <= g.host_ns for g in got)
-    seq = rig.adapter.send_clutch_command(ClutchCommand(False, True), cause=got[0])
+    seq = rig.adapter.send_clutch_command(ClutchCommand(False, True), cause=got[6])  # the outer foot landed
     ack = rig.next_ack(seq)
     assert ack.ack.clutches == ClutchCommand(False, True)
     assert ack.rtt_s is not None and 0 < ack.rtt_s < TIMEOUT
@@ -141,7 +141,7 @@ def test_serial_port_removed_and_restored(tmp_path) -> None:
     r.adapter.open()
     try:
         assert r.adapter.wait_link(TIMEOUT)
-        r.adapter.send_clutch_command(ClutchCommand(False, True))
+        r.command_after_landing(ClutchCommand(False, True))
         assert r.wait(lambda: r.emulator.clutches == ClutchCommand(False, True))
         link.unplug()
         assert not os.path.exists(link.port)
@@ -180,7 +180,7 @@ def test_board_goes_safe_when_the_host_stops(tmp_path) -> None:
     r.adapter.open()
     try:
         assert r.adapter.wait_link(TIMEOUT)
-        r.adapter.send_clutch_command(ClutchCommand(True, False))
+        r.command_after_landing(ClutchCommand(True, False))
         assert r.wait(lambda: r.emulator.clutches == ClutchCommand(True, False))
         r.adapter.close()
         assert r.wait(lambda: r.emulator.safe_state and r.emulator.clutches == SAFE_CLUTCHES)
@@ -207,7 +207,7 @@ def test_a_stalled_host_sees_the_board_safe_state_and_the_clutch_mismatch(kind: 
 
 def _stall_and_collect_faults(rig: Rig) -> None:
     assert rig.adapter.wait_link(TIMEOUT)
-    rig.adapter.send_clutch_command(ClutchCommand(False, True))
+    rig.command_after_landing(ClutchCommand(False, True))
     assert rig.wait(lambda: rig.emulator.clutches == ClutchCommand(False, True))
     read = rig.adapter._read
     stalled = []

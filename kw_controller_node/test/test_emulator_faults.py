@@ -167,7 +167,7 @@ def test_stall_loses_the_link_and_commands_still_apply(wire, tmp_path) -> None:
     the link comes back."""
     rig = started(wire, tmp_path, heartbeat_timeout=0.05)
     try:
-        rig.adapter.send_clutch_command(ClutchCommand(inner=False, outer=True))
+        rig.command_after_landing(ClutchCommand(inner=False, outer=True))
         assert rig.wait(lambda: rig.emulator.clutches == ClutchCommand(False, True))
         rig.events.queue.clear()
         t0 = time.monotonic()
@@ -239,7 +239,7 @@ def test_reset_is_a_board_restart(wire, tmp_path, clock_jump) -> None:
     try:
         settle(rig, play(rig, 5))
         old, before_us = rig.emulator.boot, rig.emulator.uptime_us()
-        rig.adapter.send_clutch_command(ClutchCommand(inner=False, outer=True))
+        rig.command_after_landing(ClutchCommand(inner=False, outer=True))
         assert rig.wait(lambda: rig.emulator.clutches == ClutchCommand(False, True))
         assert rig.emulator.reset(clock_jump=clock_jump) == (old + 1) & 0xFF
         assert rig.emulator.clutches == SAFE_CLUTCHES and rig.clutches[-1] == SAFE_CLUTCHES

@@ -108,6 +108,7 @@ class BoardAdapter(ABC):
         self._connected = False
         self._link_up = False
         self._last_hb = 0.0
+        self._last_turn = 0.0  # monotonic time the worker's loop last ran (HOST_STALL)
         self._cmd_seq = 0
         self._hb_seq = 0
         self._last_sent: Optional[tuple[int, ClutchCommand, int]] = None  # seq, command, monotonic_ns written
@@ -249,22 +250,32 @@ class BoardAdapter(ABC):
 
     def _serve(self) -> None:
         next_hb = 0.0
-        last_turn = time.monotonic()
+        self._last_turn = time.monotonic()
         while not self._stop.is_set():
-            now = time.monotonic()
-            if now - last_turn > self.heartbeat_timeout:
-                self.stats.host_stalls += 1
-                self._fault(FaultKind.HOST_STALL, f"the adapter's loop ran {now - last_turn:.3f} s late "
-                                                  f"(more than heartbeat_timeout {self.heartbeat_timeout} s)")
-            last_turn = now
+            now = self._turn()
             if now >= next_hb:
                 self._send_heartbeat()
                 next_hb = now + self.heartbeat_period
-            for msg in self._read(min(self.read_timeout, self.heartbeat_period)):
+            received = self._read(min(self.read_timeout, self.heartbeat_period))
+            # A stall inside the read (the usual place) is reported before the frames that piled up
+            # during it are handed on, so the state machine doubts before it sees them.
+            self._turn()
+            for msg in received:
                 self._dispatch(msg)
             if self._link_up and time.monotonic() - self._last_hb > self.heartbeat_timeout:
                 self._set_link(False, f"no board heartbeat for more than {self.heartbeat_timeout} s")
             self._check_clutches()
+
+    def _turn(self) -> float:
+        """Note that the loop runs now; ``HOST_STALL`` if it last ran more than ``heartbeat_timeout`` ago."""
+        now = time.monotonic()
+        late = now - self._last_turn
+        if late > self.heartbeat_timeout:
+            self.stats.host_stalls += 1
+            self._fault(FaultKind.HOST_STALL, f"the adapter's loop ran {late:.3f} s late "
+                                              f"(more than heartbeat_timeout {self.heartbeat_timeout} s)")
+        self._last_turn = now
+        return now
 
     def _send_heartbeat(self) -> None:
         with self._write_lock:
