@@ -29,7 +29,7 @@ from typing import Optional
 
 import numpy as np
 
-from kw_controller_node.boards.base import BoardAdapter
+from kw_controller_node.boards.interface import BoardAdapter
 from kw_controller_node.boards.events import BoardEvent, BoardFault, LinkChanged, SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
 from kw_controller_node.boards.serial_board import SerialBoard

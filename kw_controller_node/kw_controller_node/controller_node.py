@@ -1,7 +1,11 @@
 """``kw_controller_node``: the knee-clutch controller (thesis section 4.1.3) on a board adapter.
 
 The node maps parameters, topics and services onto :class:`kw_controller_node.fsm.ClutchFsm` and
-one board adapter (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-protocol.md``).
+one board (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-protocol.md``), made once
+and then used only through the one interface every board implements,
+:class:`kw_controller_node.boards.interface.BoardAdapter` (open, close, send_clutch_command,
+link_up, stats, sync_counters, problem, set_parameter for its RUNTIME_PARAMETERS): the node never
+asks which kind it has.
 
 Topics (QoS in ``docs/architecture.md``):
 
@@ -16,43 +20,45 @@ Topics (QoS in ``docs/architecture.md``):
 Services (std_srvs/Trigger): ``/controller/arm``, ``/controller/disarm``, ``/controller/reset``.
 The node starts disarmed; ``/controller/arm`` takes effect at the next heel strike seen.
 
-The serial and CAN adapters call back on their worker thread; the events go through an
-:class:`~kw_sim_node.node_support.Inbox` to the executor thread, where the state machine
-runs and the command is written (:func:`kw_controller_node.boards.link.react`). A
+A board calls back on its own thread (a wire board's worker, the sim board's executor); the
+events go through an :class:`~kw_sim_node.node_support.Inbox` to the executor thread, in order,
+where the state machine runs and the command is written
+(:func:`kw_controller_node.boards.link.react`). A
 :class:`~kw_controller_node.boards.events.BoardFault` is answered with ``ClutchFsm.doubt()`` and a
-lost link with ``ClutchFsm.link_lost()`` (both clutches engaged); when the link is back the adapter
-sends the safe state and the node writes what its machine holds.
+lost link with ``ClutchFsm.link_lost()`` (both clutches engaged); when the link is back the board
+is sent the safe state and the node writes what its machine holds. The run-time parameters a
+board takes (``heartbeat_timeout``, ``clutch_timeout``: the wire boards') are handed to it as they
+change.
 
-A wire that cannot be opened, or a board that is not heard, is on the console at once and every
-``WIRE_REPORT_PERIOD`` seconds after, naming the parameter, and ``/diagnostics`` says NOT READY;
-with ``exit_on_wire_error`` the node exits 2 instead.
+A wire that cannot be opened, or a board that is not heard (``BoardAdapter.problem``), is on the
+console at once and every ``WIRE_REPORT_PERIOD`` seconds after, naming the parameter, and
+``/diagnostics`` says NOT READY; with ``exit_on_wire_error`` the node exits 2 instead.
 """
 from __future__ import annotations
 
 import math
 import time
-from typing import Optional, Union
+from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
-from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
+from kw_sim_node.node_support import Inbox, Param, spin_node
 from kw_msgs.msg import ControllerState
 
-from kw_controller_node.boards.base import BoardAdapter
-from kw_controller_node.boards.events import AckReceived, BoardEvent, BoardFault, SwitchReceived
-from kw_controller_node.boards.link import react
 from kw_controller_node.boards.can_board import CanBoard
+from kw_controller_node.boards.events import AckReceived, BoardEvent, BoardFault, SwitchReceived
+from kw_controller_node.boards.interface import BoardAdapter
+from kw_controller_node.boards.link import react
 from kw_controller_node.boards.serial_board import SerialBoard
 from kw_controller_node.boards.sim_board import SimBoard
 from kw_controller_node.fsm import ClutchFsm, FaultKind, FsmError, FsmState, Reaction
 from kw_controller_node.signals import ClutchCommand
+from kw_controller_node.wire_node import CAN_PARAMETERS, CanWire, WireNode
 
 NODE_NAME = "kw_controller_node"
 
@@ -62,10 +68,7 @@ PARAMETERS = (
     Param("serial_port", "/dev/ttyUSB0", "serial: the port's path (a device, a pty, or a link to one)",
           read_only=True),
     Param("baud_rate", 115200, "serial: line speed in bit/s (8N1)", limits=(50, 4_000_000), read_only=True),
-    Param("can_interface", "socketcan", "can: python-can interface name (socketcan, virtual, udp_multicast, ...)",
-          read_only=True),
-    Param("can_channel", "can0", "can: the interface's channel (can0, a multicast group, ...)", read_only=True),
-    Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
+    *CAN_PARAMETERS,
     Param("debounce", 0.005, "s of board time: a closing of a switch this soon after its last accepted one "
           "is a bounce", limits=(0.0, 1.0)),
     Param("sync_max_age", 0.1, "s: the oldest a heel strike may be (board time to handling) and still tell an "
@@ -88,8 +91,6 @@ DIAGNOSTICS_PERIOD = 1.0
 WIRE_REPORT_PERIOD = 3.0
 FIRST_CONNECT_WAIT = 2.0  # s the constructor waits for the first attempt to open the wire
 
-Adapter = Union[BoardAdapter, SimBoard]
-
 STATE_VALUES = {FsmState.FALLEN: ControllerState.FALLEN, FsmState.LINK_LOST: ControllerState.LINK_LOST,
                 FsmState.SYNCING: ControllerState.SYNCING, FsmState.DISARMED: ControllerState.DISARMED}
 
@@ -107,26 +108,18 @@ def latency_figures(latencies_s) -> tuple[float, float]:
     return float(np.median(values)), float(np.percentile(values, 99))
 
 
-class ControllerNode(Node):
+class ControllerNode(WireNode):
     """The controller node (see the module docstring)."""
+
+    PARAMETERS = PARAMETERS
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._setup()
-        except BaseException:  # a refused parameter or a wire that cannot be opened: leave nothing behind
-            self.close()
-            self.destroy_node()
-            raise
 
     def _setup(self) -> None:
-        # Registered before declaring, so that start-up values pass the same checks.
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_all(self, PARAMETERS)
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.board_kind: str = value("board")
-        self.fsm = ClutchFsm(debounce_us=round(value("debounce") * 1e6),
-                             sync_max_age_us=round(value("sync_max_age") * 1e6))
+        self.board_kind: str = self.value("board")
+        self.fsm = ClutchFsm(debounce_us=round(self.value("debounce") * 1e6),
+                             sync_max_age_us=round(self.value("sync_max_age") * 1e6))
         self.last_fault = ""
         self.last_latency = math.nan
         self.last_ack_rtt = math.nan
@@ -143,45 +136,32 @@ class ControllerNode(Node):
         self.create_timer(STATE_PERIOD, self.publish_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self.get_logger().info(f"board {self.board_kind} on {self.hardware_id}; state {self.fsm.state.name}")
-        if isinstance(self.adapter, BoardAdapter):
-            self._check_wire_at_start(value("exit_on_wire_error"))
-            self.create_timer(WIRE_REPORT_PERIOD, self._report_wire)
+        self._check_wire_at_start(self.value("exit_on_wire_error"))
+        self.create_timer(WIRE_REPORT_PERIOD, self._report_wire)
         self.publish_state()
 
     # -- set-up -----------------------------------------------------------------------------------
-    def _make_adapter(self) -> tuple[Adapter, str, str]:
-        """The adapter, where it talks (for logs and diagnostics), and the parameters that say so."""
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        timing = dict(heartbeat_timeout=value("heartbeat_timeout"), clutch_timeout=value("clutch_timeout"))
+    def _make_adapter(self) -> tuple[BoardAdapter, str, str]:
+        """The board, where it talks (for logs and diagnostics), and the parameters that say so."""
+        if self.board_kind == "sim":
+            return SimBoard(self, self._inbox.put), "ROS /board/switches, /board/clutch_state", "board 'sim'"
+        timing = {name: self.value(name) for name in ("heartbeat_timeout", "clutch_timeout")}
         if self.board_kind == "serial":
-            port = value("serial_port")
-            return (SerialBoard(port, self._inbox.put, baudrate=value("baud_rate"), **timing), port,
+            port = self.value("serial_port")
+            return (SerialBoard(port, self._inbox.put, baudrate=self.value("baud_rate"), **timing), port,
                     f"serial_port {port!r}")
-        if self.board_kind == "can":
-            interface, channel = value("can_interface"), value("can_channel")
-            return (CanBoard(interface, channel, self._inbox.put, base_id=value("can_base_id"), **timing),
-                    f"{interface}:{channel}", f"can_interface {interface!r} / can_channel {channel!r}")
-        # The sim board calls back on this (the executor) thread already.
-        return SimBoard(self, self._on_board_event), "ROS /board/switches, /board/clutch_state", "board 'sim'"
+        wire = CanWire.of(self)
+        return (CanBoard(wire.interface, wire.channel, self._inbox.put, base_id=wire.base_id, **timing),
+                wire.location, wire.parameters)
 
     def _wire_problem(self) -> Optional[str]:
-        """What is wrong with the wire now, in words naming the parameter; None while the link is up."""
-        if self.adapter.link_up:
-            return None
-        stats = self.adapter.stats
-        if stats.connects == 0 or stats.last_error.startswith("connect:"):
-            return f"{self.wire_parameter}: cannot be opened ({stats.last_error or 'not tried yet'}); retrying"
-        return (f"{self.wire_parameter}: open, but no board heartbeat"
-                + (f" ({stats.last_error})" if stats.last_error else "")
-                + (f"; last frame not believed: {stats.last_rejection}" if stats.last_rejection else ""))
+        """What is wrong with the board now, in words naming the parameter; None while the link is up."""
+        problem = self.adapter.problem()
+        return None if problem is None else f"{self.wire_parameter}: {problem}"
 
     def _check_wire_at_start(self, exit_on_error: bool) -> None:
         """Wait for the first attempt to open the wire; say at once if it failed (or raise, for scripts)."""
-        stats = self.adapter.stats
-        deadline = time.monotonic() + FIRST_CONNECT_WAIT
-        while stats.connects == 0 and stats.connect_failures == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        if stats.connects == 0:
+        if not self.adapter.wait_opened(FIRST_CONNECT_WAIT):
             problem = self._wire_problem()
             if exit_on_error:  # no retrying: the node exits
                 raise OSError(f"NOT READY: {problem.removesuffix('; retrying')}")
@@ -192,26 +172,18 @@ class ControllerNode(Node):
         if problem is not None:
             self.get_logger().error(f"NOT READY: {problem}")
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for p in params:
-            reason = check_choices(PARAMETERS, p)
-            if reason is None and p.name in ("serial_port", "can_interface", "can_channel") and not p.value:
-                reason = f"parameter {p.name}: expected a non-empty string"
-            if reason is None and p.name == "can_base_id" and p.value % 0x10:
-                reason = f"parameter can_base_id: expected a multiple of 0x10, got 0x{p.value:x}"
-            if reason is not None:
-                self.get_logger().warning(f"refused: {reason}")
-                return SetParametersResult(successful=False, reason=reason)
+    def _apply(self, params: list[Parameter]) -> Optional[str]:
         fsm: Optional[ClutchFsm] = getattr(self, "fsm", None)
-        if fsm is not None:  # after start-up: apply the run-time parameters
-            for p in params:
-                if p.name == "debounce":
-                    fsm.debounce_us = round(p.value * 1e6)
-                elif p.name == "sync_max_age":
-                    fsm.sync_max_age_us = round(p.value * 1e6)
-                elif p.name in ("heartbeat_timeout", "clutch_timeout") and isinstance(self.adapter, BoardAdapter):
-                    setattr(self.adapter, p.name, p.value)
-        return SetParametersResult(successful=True)
+        if fsm is None:  # still declaring: _setup reads the values
+            return None
+        for p in params:
+            if p.name == "debounce":
+                fsm.debounce_us = round(p.value * 1e6)
+            elif p.name == "sync_max_age":
+                fsm.sync_max_age_us = round(p.value * 1e6)
+            elif p.name in self.adapter.RUNTIME_PARAMETERS:
+                self.adapter.set_parameter(p.name, p.value)
+        return None
 
     def close(self) -> None:
         """Stop the board adapter (its thread and its wire)."""

@@ -31,13 +31,12 @@ from typing import Any, Callable, Deque, Optional
 
 import can
 
-from kw_controller_node.boards.base import LinkDown
-from kw_controller_node.boards.can_board import make_bus
 from kw_controller_node.protocol import can_frames, serial_frames
 from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US, ReleaseInterlock
 from kw_controller_node.protocol.messages import (
     U8, U16, U32, BoardHeartbeat, ClutchAck, ClutchCommandMsg, HostHeartbeat, Message, SwitchEvent)
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
+from kw_controller_node.transport import LinkDown, make_bus
 
 
 @dataclass(frozen=True)
@@ -236,7 +235,7 @@ class CanLink(EmulatorLink):
     """The board on a python-can interface (by name), with the ids of :mod:`.protocol.can_frames`.
 
     A bus that fails (raises on receive or send, or was shut down under the link) is shut down
-    and made again by :func:`~kw_controller_node.boards.can_board.make_bus`, at most every
+    and made again by :func:`~kw_controller_node.transport.make_bus`, at most every
     ``reconnect_interval`` seconds, as the host's adapter does; meanwhile nothing is sent.
     The first bus is made in the constructor, which raises ``LinkDown`` if it cannot be.
     """

@@ -40,20 +40,20 @@ from __future__ import annotations
 import dataclasses
 from typing import Optional
 
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.time import Time
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
-from kw_sim_node.node_support import Inbox, Param, check_choices, declare_all, spin_node
+from kw_sim_node.node_support import Inbox, Param, spin_node
 
-from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS, clutch_state_msg
+from kw_controller_node.board_msgs import clutch_state_msg, switch_of
+from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS
 from kw_controller_node.emulator import BoardEmulator, CanLink, EmulatorLink, FaultInjection, SerialPtyLink
 from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US
-from kw_controller_node.signals import ClutchCommand, Switch
+from kw_controller_node.signals import ClutchCommand
+from kw_controller_node.wire_node import CAN_PARAMETERS, CanWire, WireNode
 
 NODE_NAME = "kw_board_emulator"
 
@@ -68,9 +68,7 @@ PARAMETERS = (
           choices=("serial", "can"), read_only=True),
     Param("port_link", "", "serial: path of a symbolic link to the pty, made at start (empty: none)",
           read_only=True),
-    Param("can_interface", "socketcan", "can: python-can interface name", read_only=True),
-    Param("can_channel", "can0", "can: the interface's channel", read_only=True),
-    Param("can_base_id", 0x100, "can: the board's base id, a multiple of 0x10", limits=(0, 0x7F0), read_only=True),
+    *CAN_PARAMETERS,
     Param("heartbeat_period", 0.01, "s between board heartbeats", limits=(0.001, 1.0), read_only=True),
     Param("host_timeout", 0.05, "s without a host frame before the board engages both clutches by itself",
           limits=(0.01, 10.0), read_only=True),
@@ -100,29 +98,23 @@ PARAMETERS = (
 )
 
 
-class BoardEmulatorNode(Node):
+class BoardEmulatorNode(WireNode):
     """The emulated board node (see the module docstring)."""
+
+    PARAMETERS = PARAMETERS
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._setup()
-        except BaseException:  # a refused parameter or a wire that cannot be opened: leave nothing behind
-            self.close()
-            self.destroy_node()
-            raise
 
     def _setup(self) -> None:
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        declare_all(self, PARAMETERS)
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.faults = FaultInjection(**{f: value(p) for p, f in FAULT_FIELDS.items()})
+        self.faults = FaultInjection(**{f: self.value(p) for p, f in FAULT_FIELDS.items()})
         link, self.location = self._make_link()
         self.clutch_pub = self.create_publisher(ClutchStateMsg, "/board/clutch_state", CLUTCH_STATE_QOS)
         self._inbox: Inbox[tuple[ClutchCommand, int, int, Time]] = Inbox(self, self._publish_clutch)
         self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, on_refusal=self._on_refusal,
-                                      faults=self.faults, heartbeat_period=value("heartbeat_period"),
-                                      host_timeout=value("host_timeout"), release_max_age=value("release_max_age"))
+                                      faults=self.faults, heartbeat_period=self.value("heartbeat_period"),
+                                      host_timeout=self.value("host_timeout"),
+                                      release_max_age=self.value("release_max_age"))
         self.switch_sub = self.create_subscription(SwitchEventMsg, "/board/switches", self._on_switch, SWITCHES_QOS)
         self.create_service(Trigger, "~/stall", self._srv_stall)
         self.create_service(Trigger, "~/reset", self._srv_reset)
@@ -135,42 +127,32 @@ class BoardEmulatorNode(Node):
         self.get_logger().info(f"board on {self.location}")
 
     def _make_link(self) -> tuple[EmulatorLink, str]:
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        if value("link") == "serial":
-            link = SerialPtyLink(value("port_link") or None)
+        if self.value("link") == "serial":
+            link = SerialPtyLink(self.value("port_link") or None)
             return link, link.port
-        interface, channel = value("can_interface"), value("can_channel")
-        return CanLink(interface, channel, base_id=value("can_base_id")), f"{interface}:{channel}"
+        wire = CanWire.of(self)
+        return CanLink(wire.interface, wire.channel, base_id=wire.base_id), wire.location
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {}
-        for p in params:
-            reason = check_choices(PARAMETERS, p)
-            if reason is None and p.name in ("can_interface", "can_channel") and not p.value:
-                reason = f"parameter {p.name}: expected a non-empty string"
-            if reason is None and p.name == "can_base_id" and p.value % 0x10:
-                reason = f"parameter can_base_id: expected a multiple of 0x10, got 0x{p.value:x}"
-            if reason is not None:
-                self.get_logger().warning(f"refused: {reason}")
-                return SetParametersResult(successful=False, reason=reason)
-            if p.name in FAULT_FIELDS:
-                changes[FAULT_FIELDS[p.name]] = p.value
+    def _apply(self, params: list[Parameter]) -> Optional[str]:
+        changes = {FAULT_FIELDS[p.name]: p.value for p in params if p.name in FAULT_FIELDS}
         emulator: Optional[BoardEmulator] = getattr(self, "emulator", None)
         if changes and emulator is not None:
             try:  # FaultInjection is the one place that knows what a valid fault is
                 faults = dataclasses.replace(emulator.faults, **changes)
             except ValueError as exc:
-                return SetParametersResult(successful=False, reason=f"fault injection: {exc}")
+                return f"fault injection: {exc}"
             emulator.set_faults(faults)
             self.get_logger().info(f"faults now {faults}")
-        return SetParametersResult(successful=True)
+        return None
 
     def _on_switch(self, msg: SwitchEventMsg) -> None:
-        if msg.switch_id > 3:
+        try:
+            switch = switch_of(msg)
+        except ValueError as exc:
             self.bad_switch_events += 1
-            self.get_logger().warning(f"/board/switches: dropped an event with switch_id {msg.switch_id} (not 0..3)")
+            self.get_logger().warning(f"/board/switches: dropped an event: {exc}")
             return
-        self.emulator.switch(Switch(msg.switch_id), bool(msg.closed))
+        self.emulator.switch(switch, bool(msg.closed))
 
     def _on_clutch(self, clutches: ClutchCommand, t_us: int) -> None:
         # On an emulator thread: stamp now (when the board applied it), publish on the executor thread.

@@ -8,10 +8,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
-from kw_controller_node.boards.base import BoardAdapter
-from kw_controller_node.boards.events import AckReceived, BoardEvent, LinkChanged, SwitchReceived
 from kw_controller_node.boards.can_board import CanBoard
+from kw_controller_node.boards.events import AckReceived, BoardEvent, LinkChanged, SwitchReceived
 from kw_controller_node.boards.serial_board import SerialBoard
+from kw_controller_node.boards.wire import WireAdapter
 from kw_controller_node.emulator import BoardEmulator, CanLink, FaultInjection, SerialPtyLink
 from kw_controller_node.signals import ClutchCommand, LegPair, Switch
 
@@ -24,7 +24,7 @@ class Rig:
     """An emulator and an adapter talking to each other; events from the adapter land in ``events``."""
 
     emulator: BoardEmulator
-    adapter: BoardAdapter
+    adapter: WireAdapter
     events: "queue.Queue[BoardEvent]"
     clutches: list = field(default_factory=list)
 
@@ -86,7 +86,7 @@ def make_rig(kind: str, tmp_path, faults: FaultInjection = FaultInjection(), **a
     clutches: list = []
     if kind == "serial":
         link = SerialPtyLink(os.path.join(str(tmp_path), "ttyKW0"))
-        adapter: BoardAdapter = SerialBoard(link.port, events.put, baudrate=1_000_000, **adapter_kw)
+        adapter: WireAdapter = SerialBoard(link.port, events.put, baudrate=1_000_000, **adapter_kw)
     else:
         channel = f"kw-test-{os.getpid()}-{next(_channels)}"
         link = CanLink("virtual", channel)

@@ -5,7 +5,8 @@ Any python-can interface works by name: ``socketcan`` on the robot, ``virtual`` 
 Frames arrive through a ``can.Notifier``. Error frames, remote frames and other nodes' ids are
 skipped and counted. A bus that raises on send, a notifier whose listener saw an exception or
 whose thread died, make the worker shut both down and build new ones; a board heartbeat
-missing for ``heartbeat_timeout`` seconds is a lost link (see :mod:`.base`).
+missing for ``heartbeat_timeout`` seconds is a lost link (see :mod:`.wire`). The bus is made by
+:func:`kw_controller_node.transport.make_bus`, as the emulated board makes its own.
 """
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ from typing import Any, Optional
 
 import can
 
-from kw_controller_node.boards.base import BoardAdapter, LinkDown
 from kw_controller_node.boards.events import Listener
+from kw_controller_node.boards.wire import WireAdapter
 from kw_controller_node.protocol import can_frames
 from kw_controller_node.protocol.messages import Message
+from kw_controller_node.transport import LinkDown, make_bus
 
 
 class _QueueListener(can.Listener):
@@ -35,24 +37,16 @@ class _QueueListener(can.Listener):
         self.error = exc
 
 
-def make_bus(interface: str, channel: Any, **bus_kwargs: Any) -> can.BusABC:
-    """A python-can bus by interface name; raises LinkDown naming the interface if it cannot be made."""
-    try:
-        return can.Bus(interface=interface, channel=channel, **bus_kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise LinkDown(f"cannot open CAN interface {interface!r} channel {channel!r}: {exc}") from exc
-
-
-class CanBoard(BoardAdapter):
-    """A :class:`BoardAdapter` on a python-can bus.
+class CanBoard(WireAdapter):
+    """A board on a python-can bus (a :class:`~.wire.WireAdapter`).
 
     Args:
         interface: python-can interface name (``socketcan``, ``virtual``, ``udp_multicast``, ...).
         channel: the interface's channel (``can0``, a virtual channel name, a multicast group).
-        listener: see :class:`BoardAdapter`.
+        listener: see :class:`~.wire.WireAdapter`.
         base_id: the board's base CAN id (a multiple of 0x10).
         bus_kwargs: extra keyword arguments for ``can.Bus`` (``bitrate``, ``port``, ...).
-        **kwargs: heartbeat and reconnect timing, see :class:`BoardAdapter`.
+        **kwargs: heartbeat and reconnect timing, see :class:`~.wire.WireAdapter`.
     """
 
     def __init__(self, interface: str, channel: Any, listener: Listener, *,

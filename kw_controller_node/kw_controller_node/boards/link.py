@@ -1,6 +1,6 @@
 """The host's side of one board link as a pure core: what a decoded board message raises.
 
-This is what :meth:`kw_controller_node.boards.base.BoardAdapter._dispatch` does with a decoded
+This is what :meth:`kw_controller_node.boards.wire.WireAdapter._dispatch` does with a decoded
 message, without threads, clocks or a transport (the caller gives the host time), so that a test
 can drive the real acceptance rules and the real state machine wired as the adapter and the
 controller node wire them:

@@ -10,20 +10,21 @@ from typing import Optional
 
 import serial
 
-from kw_controller_node.boards.base import BoardAdapter, LinkDown
 from kw_controller_node.boards.events import Listener
+from kw_controller_node.boards.wire import WireAdapter
 from kw_controller_node.protocol import serial_frames
 from kw_controller_node.protocol.messages import Message
+from kw_controller_node.transport import LinkDown
 
 
-class SerialBoard(BoardAdapter):
-    """A :class:`BoardAdapter` on a serial port.
+class SerialBoard(WireAdapter):
+    """A board on a serial port (a :class:`~.wire.WireAdapter`).
 
     Args:
         port: the device path (``/dev/ttyUSB0``, a pty slave, or a link to one).
-        listener: see :class:`BoardAdapter`.
+        listener: see :class:`~.wire.WireAdapter`.
         baudrate: line speed in bit/s (8N1). A pty ignores it.
-        **kwargs: heartbeat and reconnect timing, see :class:`BoardAdapter`.
+        **kwargs: heartbeat and reconnect timing, see :class:`~.wire.WireAdapter`.
     """
 
     def __init__(self, port: str, listener: Listener, *, baudrate: int = 115200, **kwargs: float) -> None:

@@ -1,26 +1,26 @@
-"""The one interface of every board adapter, and the link supervision they share.
+"""The link supervision the two wire boards share (serial and CAN): one worker thread per board.
 
-An adapter owns one worker thread. The thread connects (opens the port or builds the bus),
-reads frames, judges each with :class:`kw_controller_node.protocol.acceptance.BoardSync`, hands
-what it believes to the *listener* (a callable given to the constructor, called on the worker
-thread: keep it short, or put the event on a queue), sends the host heartbeat, and watches the
-board's. When the transport fails it closes it, reports the link down and tries again every
+:class:`WireAdapter` implements :class:`~.interface.BoardAdapter` for a wire; a subclass
+(:class:`~.serial_board.SerialBoard`, :class:`~.can_board.CanBoard`) gives only the transport
+(connect, disconnect, read messages, write one). The worker thread connects (opens the port or
+builds the bus), reads frames, judges each with
+:class:`kw_controller_node.protocol.acceptance.BoardSync` (through :class:`~.link.BoardLink`),
+hands what it believes to the listener (on the worker thread), sends the host heartbeat, and
+watches the board's. When the transport fails (:class:`kw_controller_node.transport.LinkDown`,
+or any ``OSError``) it closes it, reports the link down and tries again every
 ``reconnect_interval`` seconds.
 
-Supervision (``docs/board-protocol.md``, "Link supervision"):
+Supervision (``docs/board-protocol.md``, "Adapters and link supervision"):
 
 * the link is *up* from the first believed board heartbeat after connecting until the transport
   fails or no believed heartbeat has arrived for ``heartbeat_timeout`` (50 ms; the board
-  heartbeats every 10 ms); each change is a :class:`LinkChanged`;
+  heartbeats every 10 ms); at link up the safe state is sent at once (:class:`~.interface.BoardAdapter`);
 * a fault the acceptance rules raise (lost events, a board restart, ...) is a :class:`BoardFault`,
   and so are three the adapter sees itself: the board's heartbeat saying it holds its safe state
   (``BOARD_SAFE_STATE``, on the change from not safe), clutches acknowledged or reported that
   differ from the command (``CLUTCH_MISMATCH``: an ack at once, a heartbeat ``clutch_timeout``
   after the command), and the adapter's own loop running later than ``heartbeat_timeout``
   (``HOST_STALL``: the board has gone safe meanwhile);
-* when the link comes up the adapter sends the safe state (both clutches engaged) at once, never
-  an older command: what the board did meanwhile is not known; the controller then writes what its
-  state machine holds (after a loss: both engaged, syncing);
 * the board on its side engages both clutches when the host's heartbeat stops for its
   ``host_timeout`` (50 ms), and says so in its heartbeat, so a dead host or cable is safe as well.
 """
@@ -30,55 +30,23 @@ import collections
 import dataclasses
 import threading
 import time
-from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
-from typing import Deque, Optional
+from abc import abstractmethod
+from typing import Optional
 
-from kw_controller_node.boards.events import AckReceived, BoardFault, LinkChanged, Listener, SwitchReceived
+from kw_controller_node.boards.events import AckReceived, BoardFault, Listener, SwitchReceived
+from kw_controller_node.boards.interface import BoardAdapter, poll, positive_seconds
 from kw_controller_node.boards.link import BoardLink, HeartbeatBelieved
 from kw_controller_node.fsm import FaultKind
 from kw_controller_node.protocol.acceptance import BoardSync, SyncCounters
 from kw_controller_node.protocol.messages import BOARD_MESSAGES, U16, U32, ClutchCommandMsg, HostHeartbeat, Message
-from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand
+from kw_controller_node.signals import ClutchCommand
 
 
-@dataclass
-class AdapterStats:
-    """Counters and figures of one adapter (cumulative since construction); the acceptance
-    counters (events lost, rejections by reason, restarts) are in ``BoardAdapter.sync.counters``."""
-
-    connects: int = 0
-    connect_failures: int = 0
-    link_losses: int = 0
-    frames_rx: int = 0
-    frames_tx: int = 0
-    switch_events: int = 0  # believed
-    acks: int = 0
-    heartbeats_rx: int = 0
-    heartbeats_tx: int = 0
-    commands_sent: int = 0
-    write_errors: int = 0
-    unexpected_messages: int = 0  # host-side messages arriving at the host
-    bad_frames: int = 0  # as counted by the decoder
-    faults: int = 0  # BoardFault events raised
-    host_stalls: int = 0
-    board_safe_state: bool = False  # the last believed board heartbeat said it holds the safe state
-    board_clutches: Optional[ClutchCommand] = None  # as the last believed board heartbeat reported them
-    last_error: str = ""
-    last_rejection: str = ""
-    latencies_s: Deque[float] = field(default_factory=lambda: collections.deque(maxlen=1000), repr=False)
-    """Switch event (board time) to clutch command written, for commands sent with a cause."""
-
-
-class LinkDown(OSError):
-    """The transport failed; the worker reconnects."""
-
-
-class BoardAdapter(ABC):
-    """The interface the controller uses, whatever the wire.
+class WireAdapter(BoardAdapter):
+    """A board on a wire, supervised (see the module docstring).
 
     Args:
-        listener: called on the worker thread with each :data:`BoardEvent`.
+        listener: called on the worker thread with each :data:`~.events.BoardEvent`.
         heartbeat_period: seconds between host heartbeats.
         heartbeat_timeout: seconds without a believed board heartbeat before the link is lost; also
             how late the adapter's own loop may run before it reports ``HOST_STALL``.
@@ -86,30 +54,24 @@ class BoardAdapter(ABC):
         reconnect_interval: seconds between attempts to reconnect.
     """
 
+    RUNTIME_PARAMETERS = ("heartbeat_timeout", "clutch_timeout")
     read_timeout = 0.005
 
     def __init__(self, listener: Listener, *, heartbeat_period: float = 0.01, heartbeat_timeout: float = 0.05,
                  clutch_timeout: float = 0.1, reconnect_interval: float = 0.2) -> None:
-        for name, value in (("heartbeat_period", heartbeat_period), ("heartbeat_timeout", heartbeat_timeout),
-                            ("clutch_timeout", clutch_timeout), ("reconnect_interval", reconnect_interval)):
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0 s, got {value!r}")
-        self.listener = listener
-        self.heartbeat_period = heartbeat_period
-        self.heartbeat_timeout = heartbeat_timeout
-        self.clutch_timeout = clutch_timeout
-        self.reconnect_interval = reconnect_interval
-        self.stats = AdapterStats()
+        super().__init__(listener)
+        self.heartbeat_period = positive_seconds("heartbeat_period", heartbeat_period)
+        self.heartbeat_timeout = positive_seconds("heartbeat_timeout", heartbeat_timeout)
+        self.clutch_timeout = positive_seconds("clutch_timeout", clutch_timeout)
+        self.reconnect_interval = positive_seconds("reconnect_interval", reconnect_interval)
         self.sync = BoardSync()
         self.link = BoardLink(self.sync)
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self._connected = False
-        self._link_up = False
         self._last_hb = 0.0
         self._last_turn = 0.0  # monotonic time the worker's loop last ran (HOST_STALL)
-        self._cmd_seq = 0
         self._hb_seq = 0
         self._last_sent: Optional[tuple[int, ClutchCommand, int]] = None  # seq, command, monotonic_ns written
         self._mismatch_reported: Optional[int] = None  # seq of the command a mismatch was raised for
@@ -132,12 +94,7 @@ class BoardAdapter(ABC):
     def _write(self, msg: Message) -> None:
         """Send one message; raise OSError if the transport failed."""
 
-    # -- public interface ------------------------------------------------------------------
-    @property
-    def link_up(self) -> bool:
-        """True while the board is heard (see the module docstring)."""
-        return self._link_up
-
+    # -- the interface -----------------------------------------------------------------------
     @property
     def sync_counters(self) -> SyncCounters:
         """What the acceptance rules saw: believed frames, events lost, restarts, rejections by reason."""
@@ -158,32 +115,17 @@ class BoardAdapter(ABC):
             self._thread.join(timeout=5.0)
             self._thread = None
 
-    def __enter__(self) -> "BoardAdapter":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def wait_link(self, timeout: float) -> bool:
         """Block until the link is up or ``timeout`` s have passed; return :attr:`link_up`."""
-        deadline = time.monotonic() + timeout
-        while not self._link_up and time.monotonic() < deadline:
-            time.sleep(0.005)
-        return self._link_up
+        return poll(lambda: self._link_up, timeout)
 
     def send_clutch_command(self, command: ClutchCommand, cause: Optional[SwitchReceived] = None) -> Optional[int]:
-        """Write a clutch command now (on the caller's thread); return its sequence number.
-
-        ``cause`` is the switch event that led to it: its seq goes into the frame and the latency
-        from the event's board time to this write is recorded in ``stats.latencies_s``. Returns
-        None when the link is down (nothing is kept: at link up the adapter sends the safe state).
-        """
+        """Write a clutch command on the wire (see :meth:`BoardAdapter.send_clutch_command`); None
+        while disconnected or when the write fails."""
         if not self._connected:
             return None
         with self._write_lock:
-            seq = self._cmd_seq
-            self._cmd_seq = (seq + 1) & U16
+            seq = self._next_command_seq()
             msg = ClutchCommandMsg(command, seq, None if cause is None else cause.event.seq)
             sent_ns = time.monotonic_ns()  # before writing: the ack may beat us back
             self._sent[seq] = (sent_ns, command)
@@ -196,31 +138,13 @@ class BoardAdapter(ABC):
                 self.stats.last_error = f"write: {exc}"
                 return None
             self._last_sent = (seq, command, sent_ns)
-            now = time.monotonic_ns()
-            self.stats.frames_tx += 1
-            self.stats.commands_sent += 1
-        if cause is not None:
-            self.stats.latencies_s.append((now - cause.board_host_ns) * 1e-9)
+            self._count_command(cause, time.monotonic_ns())
         return seq
 
+    def _silence(self) -> str:
+        return "no board heartbeat"
+
     # -- the worker --------------------------------------------------------------------------
-    def _set_link(self, up: bool, reason: str) -> None:
-        if up == self._link_up:
-            return
-        self._link_up = up
-        if not up:
-            self.stats.link_losses += 1
-        self.listener(LinkChanged(up, reason, time.monotonic_ns()))
-        if up:  # never an older command: the walker may have landed meanwhile
-            self.send_clutch_command(SAFE_CLUTCHES)
-
-    def _fault(self, kind: FaultKind, detail: str) -> None:
-        self._raise(BoardFault(kind, detail, time.monotonic_ns()))
-
-    def _raise(self, fault: BoardFault) -> None:
-        self.stats.faults += 1
-        self.listener(fault)
-
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
