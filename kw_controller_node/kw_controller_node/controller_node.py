@@ -172,7 +172,7 @@ class ControllerNode(WireNode):
         if problem is not None:
             self.get_logger().error(f"NOT READY: {problem}")
 
-    def _apply(self, params: list[Parameter]) -> Optional[str]:
+    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
         fsm: Optional[ClutchFsm] = getattr(self, "fsm", None)
         if fsm is None:  # still declaring: _setup reads the values
             return None

@@ -133,7 +133,7 @@ class BoardEmulatorNode(WireNode):
         wire = CanWire.of(self)
         return CanLink(wire.interface, wire.channel, base_id=wire.base_id), wire.location
 
-    def _apply(self, params: list[Parameter]) -> Optional[str]:
+    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
         changes = {FAULT_FIELDS[p.name]: p.value for p in params if p.name in FAULT_FIELDS}
         emulator: Optional[BoardEmulator] = getattr(self, "emulator", None)
         if changes and emulator is not None:

@@ -73,7 +73,7 @@ class WireNode(Node):
     """A node at one end of the wire: its :attr:`PARAMETERS` declared and checked, built by :meth:`_setup`.
 
     A subclass gives ``PARAMETERS``, builds itself in ``_setup`` (its parameters are declared by
-    then), applies changed parameters in ``_apply`` and releases its wire in ``close``.
+    then), applies changed parameters in ``_apply_parameters`` and releases its wire in ``close``.
     """
 
     PARAMETERS: ClassVar[Sequence[Param]] = ()
@@ -98,7 +98,7 @@ class WireNode(Node):
         """Build the node (publishers, services, the wire)."""
         raise NotImplementedError
 
-    def _apply(self, params: list[Parameter]) -> Optional[str]:
+    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
         """Apply parameters that passed the checks (also called while declaring, before :meth:`_setup`
         has built what they apply to); the reason if they are refused after all, or None."""
         return None
@@ -112,7 +112,7 @@ class WireNode(Node):
             if reason is not None:
                 break
         else:
-            reason = self._apply(params)
+            reason = self._apply_parameters(params)
         if reason is not None:
             self.get_logger().warning(f"refused: {reason}")
             return SetParametersResult(successful=False, reason=reason)
