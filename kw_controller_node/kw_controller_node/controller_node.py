@@ -111,10 +111,8 @@ def latency_figures(latencies_s) -> tuple[float, float]:
 class ControllerNode(WireNode):
     """The controller node (see the module docstring)."""
 
+    NAME = NODE_NAME
     PARAMETERS = PARAMETERS
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(NODE_NAME, **kwargs)
 
     def _setup(self) -> None:
         self.board_kind: str = self.value("board")

@@ -101,10 +101,8 @@ PARAMETERS = (
 class BoardEmulatorNode(WireNode):
     """The emulated board node (see the module docstring)."""
 
+    NAME = NODE_NAME
     PARAMETERS = PARAMETERS
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(NODE_NAME, **kwargs)
 
     def _setup(self) -> None:
         self.faults = FaultInjection(**{f: self.value(p) for p, f in FAULT_FIELDS.items()})

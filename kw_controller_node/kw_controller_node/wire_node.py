@@ -72,14 +72,17 @@ class CanWire:
 class WireNode(Node):
     """A node at one end of the wire: its :attr:`PARAMETERS` declared and checked, built by :meth:`_setup`.
 
-    A subclass gives ``PARAMETERS``, builds itself in ``_setup`` (its parameters are declared by
-    then), applies changed parameters in ``_apply_parameters`` and releases its wire in ``close``.
+    A subclass gives ``NAME`` and ``PARAMETERS``, builds itself in ``_setup`` (its parameters are
+    declared by then), applies changed parameters in ``_apply_parameters`` and releases its wire in
+    ``close``.
     """
 
+    NAME: ClassVar[str]
     PARAMETERS: ClassVar[Sequence[Param]] = ()
 
-    def __init__(self, name: str, **kwargs: Any) -> None:
-        super().__init__(name, **kwargs)
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare the parameters and build the node (``kwargs`` go to ``rclpy.node.Node``)."""
+        super().__init__(self.NAME, **kwargs)
         try:
             # Registered before declaring, so that start-up values pass the same checks.
             self.add_on_set_parameters_callback(self._on_set_parameters)
