@@ -81,7 +81,9 @@ class WireEnd(BoardEnd):
             link = CanLink("virtual", channel)
             self.board = CanBoard("virtual", channel, self.events.append, heartbeat_timeout=SLACK,
                                   reconnect_interval=0.05)
-        self.emulator = BoardEmulator(link, host_timeout=SLACK)
+        # The release interlock is not under test here (test_interlock.py): a release is applied
+        # however late a stalled test process writes it.
+        self.emulator = BoardEmulator(link, host_timeout=SLACK, release_max_age=TIMEOUT)
         self.emulator.start()
 
     def switch(self, switch: Switch, closed: bool) -> None:
