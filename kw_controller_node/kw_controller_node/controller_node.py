@@ -3,9 +3,9 @@
 The node maps parameters, topics and services onto :class:`kw_controller_node.fsm.ClutchFsm` and
 one board (``board``: ``serial``, ``can`` or ``sim``; see ``docs/board-protocol.md``), made once
 and then used only through the one interface every board implements,
-:class:`kw_controller_node.boards.interface.BoardAdapter` (open, close, send_clutch_command,
-link_up, stats, sync_counters, problem, set_parameter for its RUNTIME_PARAMETERS): the node never
-asks which kind it has.
+:class:`kw_controller_node.boards.interface.BoardAdapter` (open, wait_opened, close,
+send_clutch_command, link_up, stats, sync_counters, problem, and set_parameter for its
+RUNTIME_PARAMETERS): the node never asks which kind it has.
 
 Topics (QoS in ``docs/architecture.md``):
 
