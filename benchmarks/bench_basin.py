@@ -23,10 +23,10 @@ import time
 import numpy as np
 
 from bench_walker import PARAMS, ScipyFall, scipy_step
-from kw_sim_node.walker.analysis import fixed_point
-from kw_sim_node.walker.basin import CONVERGED, FELL, WALKED, compute_basin, walk_outcome
-from kw_sim_node.walker.model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
-from kw_sim_node.walker.sweep import default_workers
+from kw_walker.analysis import fixed_point
+from kw_walker.basin import CONVERGED, FELL, WALKED, compute_basin, walk_outcome
+from kw_walker.model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
+from kw_walker.sweep import default_workers
 
 CFG = SimConfig()
 GRID = dict(n=(50, 50), max_steps=50)

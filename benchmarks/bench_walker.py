@@ -19,10 +19,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from kw_sim_node.walker import dynamics as D
-from kw_sim_node.walker.analysis import fixed_point, printed_reduced
-from kw_sim_node.walker.model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
-from kw_sim_node.walker.params import PRESETS
+from kw_walker import dynamics as D
+from kw_walker.analysis import fixed_point, printed_reduced
+from kw_walker.model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
+from kw_walker.params import PRESETS
 
 PARAMS = PRESETS["default"]
 
@@ -118,8 +118,8 @@ def time_per_step(fn, n: int) -> float:
 def compile_times() -> tuple[float, float]:
     """(cold compile + first step, warm import + first step) in fresh interpreters, s."""
     code = ("import time; t0 = time.perf_counter();"
-            "from kw_sim_node.walker.model import SimConfig, StepMapper, state_from_reduced;"
-            "from kw_sim_node.walker.params import PRESETS;"
+            "from kw_walker.model import SimConfig, StepMapper, state_from_reduced;"
+            "from kw_walker.params import PRESETS;"
             "m = StepMapper(PRESETS['default'], SimConfig());"
             "m.step(state_from_reduced((0.4761, -1.1014, -0.0399), PRESETS['default'].slope));"
             "print(time.perf_counter() - t0)")

@@ -15,6 +15,8 @@ WORKDIR /opt/kneed_walker
 COPY requirements.txt requirements.in ./
 COPY scripts/ scripts/
 COPY msgs/ msgs/
+COPY kw_walker/ kw_walker/
+COPY kw_contract/ kw_contract/
 COPY kw_sim_node/ kw_sim_node/
 COPY kw_controller_node/ kw_controller_node/
 COPY kw_mocap_node/ kw_mocap_node/

@@ -11,7 +11,9 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>kw_msgs</exec_depend>
-  <exec_depend>kw_sim_node</exec_depend>
+  <exec_depend>kw_contract</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-can</exec_depend>
 

@@ -11,7 +11,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>kw_msgs</exec_depend>
-  <exec_depend>kw_sim_node</exec_depend>
+  <exec_depend>kw_contract</exec_depend>
+  <exec_depend>kw_walker</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

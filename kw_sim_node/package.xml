@@ -3,7 +3,7 @@
 <package format="3">
   <name>kw_sim_node</name>
   <version>0.1.0</version>
-  <description>The kneed passive dynamic walker: model library (walker), analysis CLI and the simulation node.</description>
+  <description>The kneed passive dynamic walker simulated live on ROS 2: the simulation node (the model is kw_walker).</description>
   <maintainer email="maintainers@kneed-walker.invalid">Kneed walker maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,12 +12,12 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>kw_msgs</exec_depend>
+  <exec_depend>kw_contract</exec_depend>
+  <exec_depend>kw_walker</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-sympy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -17,12 +17,11 @@ setup(
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
-    description="The kneed passive dynamic walker: model library (walker), analysis CLI and the simulation node.",
+    description="The kneed passive dynamic walker simulated live on ROS 2: the simulation node (the model is kw_walker).",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "kw_sim_node = kw_sim_node.sim_node:main",
-            "kw_walker = kw_sim_node.walker.cli:main",
         ],
     },
 )

@@ -23,7 +23,7 @@ NODES = [  # (console script, module with PARAMETERS)
     ("kw_mocap_node", "kw_mocap_node.mocap_node"),
 ]
 TOOLS = [  # (command, module with build_parser)
-    ("kw_walker", "kw_sim_node.walker.cli"),
+    ("kw_walker", "kw_walker.cli"),
     ("kw_estimate", "kw_mocap_node.estimate_cli"),
     ("kw_mocap_info", "kw_mocap_node.info_cli"),
     ("kw_topic", "kw_tools.topic"),

@@ -12,7 +12,9 @@ from harness import REPO
 pytestmark = pytest.mark.slow
 
 CONSOLE_SCRIPTS = {
-    "kw_sim_node": ["kw_sim_node", "kw_walker"],
+    "kw_walker": ["kw_walker"],
+    "kw_contract": [],
+    "kw_sim_node": ["kw_sim_node"],
     "kw_controller_node": ["kw_controller_node", "kw_board_emulator"],
     "kw_mocap_node": ["kw_mocap_node", "kw_estimate"],
     "kw_tools": ["kw_topic", "kw_record", "kw_bringup"],
@@ -27,7 +29,7 @@ def test_colcon_build_of_the_workspace(tmp_path: Path, ros_env):
          "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}"],
         cwd=tmp_path, env=ros_env, capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    assert "5 packages finished" in build.stdout, build.stdout[-2000:]
+    assert "7 packages finished" in build.stdout, build.stdout[-2000:]
     install = tmp_path / "install"
     # `ros2 run <pkg> <exe>` looks for the executable in install/<pkg>/lib/<pkg>/.
     for package, scripts in CONSOLE_SCRIPTS.items():

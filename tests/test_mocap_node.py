@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from harness import wait_until
-from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions
-from kw_sim_node.walker.params import WalkerParams
-from kw_sim_node.walker.regressor import PARAMETER_NAMES, base_parameters
+from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions
+from kw_walker import PARAMETER_NAMES, WalkerParams, base_parameters
 from kw_mocap_node.estimation import relative_error
 from kw_mocap_node.synthetic import write_lab_export, write_synthetic_csv
 

@@ -87,9 +87,7 @@ def _every(period: float, condition: Callable[[], bool]) -> Callable[[], bool]:
 
 
 def _library_fixed_point():
-    from kw_sim_node.walker.analysis import fixed_point
-    from kw_sim_node.walker.model import SimConfig
-    from kw_sim_node.walker.params import preset
+    from kw_walker import SimConfig, fixed_point, preset
 
     return fixed_point(preset("default"), SimConfig())
 
@@ -101,7 +99,7 @@ def test_walks_publishes_and_refuses_bad_input(processes, ros_client):
     from rcl_interfaces.srv import SetParameters
     from std_srvs.srv import Trigger
 
-    from kw_sim_node.joints import JOINT_NAMES
+    from kw_contract.joints import JOINT_NAMES
 
     rec = Recorder(ros_client)
     sim = processes.start("kw_sim_node", "kw_sim_node", "--ros-args", "-p", "real_time_factor:=2.0")

@@ -7,21 +7,21 @@ and then used only through the one interface every board implements,
 send_clutch_command, link_up, stats, sync_counters, problem, and set_parameter for its
 RUNTIME_PARAMETERS): the node never asks which kind it has.
 
-Topics (QoS in ``docs/architecture.md``):
+Topics (names and QoS in :mod:`kw_contract.topics`, relative to the node's namespace):
 
-* ``/controller/state`` (kw_msgs/ControllerState, transient local): on every change and at 10 Hz.
+* ``controller/state`` (kw_msgs/ControllerState, transient local): on every change and at 10 Hz.
   ``fsm_state`` holds the walking states 0..3 as they are, ``SYNCING`` (armed, waiting for a heel
   strike), ``LINK_LOST``, ``FALLEN`` (latched until reset) and ``DISARMED``.
-* ``/controller/clutch_command`` (kw_msgs/ClutchCommand): every command written to the board,
+* ``controller/clutch_command`` (kw_msgs/ClutchCommand): every command written to the board,
   with the board's sequence number of the command and the switch event that caused it.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at 1 Hz: board link, latency, state machine.
-* board ``sim`` only: ``/board/switches`` in, ``/board/clutch_state`` out (:mod:`.boards.sim_board`).
+* board ``sim`` only: ``board/switches`` in, ``board/clutch_state`` out (:mod:`.boards.sim_board`).
 
-Services (std_srvs/Trigger): ``/controller/arm``, ``/controller/disarm``, ``/controller/reset``.
-The node starts disarmed; ``/controller/arm`` takes effect at the next heel strike seen.
+Services (std_srvs/Trigger): ``controller/arm``, ``controller/disarm``, ``controller/reset``.
+The node starts disarmed; ``controller/arm`` takes effect at the next heel strike seen.
 
 A board calls back on its own thread (a wire board's worker, the sim board's executor); the
-events go through an :class:`~kw_sim_node.node_support.Inbox` to the executor thread, in order,
+events go through an :class:`~kw_contract.node_support.Inbox` to the executor thread, in order,
 where the state machine runs and the command is written
 (:func:`kw_controller_node.boards.link.react`). A
 :class:`~kw_controller_node.boards.events.BoardFault` is answered with ``ClutchFsm.doubt()`` and a
@@ -43,11 +43,12 @@ from typing import Optional
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
+from kw_contract import topics
+from kw_contract.node_support import Inbox, Param, spin_node
+from kw_contract.qos import qos
 from kw_msgs.msg import ClutchCommand as ClutchCommandMsg
-from kw_sim_node.node_support import Inbox, Param, spin_node
 from kw_msgs.msg import ControllerState
 
 from kw_controller_node.boards.can_board import CanBoard
@@ -82,22 +83,10 @@ PARAMETERS = (
           "retrying (for scripts)", read_only=True),
 )
 
-STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
 STATE_PERIOD = 0.1
 DIAGNOSTICS_PERIOD = 1.0
 WIRE_REPORT_PERIOD = 3.0
 FIRST_CONNECT_WAIT = 2.0  # s the constructor waits for the first attempt to open the wire
-
-STATE_VALUES = {FsmState.FALLEN: ControllerState.FALLEN, FsmState.LINK_LOST: ControllerState.LINK_LOST,
-                FsmState.SYNCING: ControllerState.SYNCING, FsmState.DISARMED: ControllerState.DISARMED}
-
-
-def state_message_value(state: FsmState) -> int:
-    """``ControllerState.fsm_state`` for ``state``: walking states as they are, the others by name."""
-    return int(state) if state.walking else STATE_VALUES[state]
 
 
 def latency_figures(latencies_s) -> tuple[float, float]:
@@ -121,12 +110,14 @@ class ControllerNode(WireNode):
         self.last_fault = ""
         self.last_latency = math.nan
         self.last_ack_rtt = math.nan
-        self.state_pub = self.create_publisher(ControllerState, "/controller/state", STATE_QOS)
-        self.command_pub = self.create_publisher(ClutchCommandMsg, "/controller/clutch_command", COMMAND_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_service(Trigger, "/controller/arm", self._srv_arm)
-        self.create_service(Trigger, "/controller/disarm", self._srv_disarm)
-        self.create_service(Trigger, "/controller/reset", self._srv_reset)
+        self.state_pub = self.create_publisher(ControllerState, topics.CONTROLLER_STATE.name,
+                                               qos(topics.CONTROLLER_STATE))
+        self.command_pub = self.create_publisher(ClutchCommandMsg, topics.CONTROLLER_CLUTCH_COMMAND.name,
+                                                 qos(topics.CONTROLLER_CLUTCH_COMMAND))
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos(topics.DIAGNOSTICS))
+        self.create_service(Trigger, topics.CONTROLLER_ARM, self._srv_arm)
+        self.create_service(Trigger, topics.CONTROLLER_DISARM, self._srv_disarm)
+        self.create_service(Trigger, topics.CONTROLLER_RESET, self._srv_reset)
         self._inbox: Inbox[BoardEvent] = Inbox(self, self._on_board_event)
         self.adapter, self.hardware_id, self.wire_parameter = self._make_adapter()
         self.adapter.open()
@@ -142,7 +133,8 @@ class ControllerNode(WireNode):
     def _make_adapter(self) -> tuple[BoardAdapter, str, str]:
         """The board, where it talks (for logs and diagnostics), and the parameters that say so."""
         if self.board_kind == "sim":
-            return SimBoard(self, self._inbox.put), "ROS /board/switches, /board/clutch_state", "board 'sim'"
+            names = ", ".join(self.resolve_topic_name(t.name) for t in (topics.BOARD_SWITCHES, topics.BOARD_CLUTCH_STATE))
+            return SimBoard(self, self._inbox.put), f"ROS {names}", "board 'sim'"
         timing = {name: self.value(name) for name in ("heartbeat_timeout", "clutch_timeout")}
         if self.board_kind == "serial":
             port = self.value("serial_port")
@@ -252,7 +244,7 @@ class ControllerNode(WireNode):
             reaction = getattr(self.fsm, action)()
         except FsmError as exc:
             response.success, response.message = False, str(exc)
-            self.get_logger().warning(f"/controller/{action} refused: {exc}")
+            self.get_logger().warning(f"controller/{action} refused: {exc}")
             return response
         if action == "reset":
             self.last_fault = ""
@@ -278,7 +270,7 @@ class ControllerNode(WireNode):
         command = self.fsm.command
         msg = ControllerState()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.fsm_state = state_message_value(self.fsm.state)
+        msg.fsm_state = int(self.fsm.state)  # FsmState's values are ControllerState's (kw_contract.codes)
         msg.armed = self.fsm.armed
         msg.link_up = self.adapter.link_up
         msg.board = self.board_kind
@@ -306,7 +298,9 @@ class ControllerNode(WireNode):
         c = self.fsm.counters
 
         def status(name: str, level: bytes, message: str, **values: object) -> DiagnosticStatus:
-            return DiagnosticStatus(level=level, name=f"{NODE_NAME}: {name}", message=message,
+            # /diagnostics is one topic for every stack of the domain: the name says whose status it is.
+            return DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name().lstrip('/')}: {name}",
+                                    message=message,
                                     hardware_id=self.hardware_id,
                                     values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 

@@ -4,11 +4,11 @@ It runs :class:`kw_controller_node.emulator.BoardEmulator` on a pty pair it make
 ``serial``) or on a named python-can interface (``link`` ``can``), so that the controller's real
 serial and CAN adapters can be driven by the simulated walker:
 
-* ``/board/switches`` (kw_msgs/SwitchEvent, from kw_sim_node) in: each transition becomes a board
+* ``board/switches`` (kw_msgs/SwitchEvent, from kw_sim_node) in: each transition becomes a board
   switch-event frame. The frame carries the board's own clock at reception (as a real board
   stamps its inputs), not the simulator's ``board_time_us``, so that every frame of the wire is
   on one board clock.
-* ``/board/clutch_state`` (kw_msgs/ClutchState, reliable, transient local) out: the clutches as
+* ``board/clutch_state`` (kw_msgs/ClutchState, reliable, transient local) out: the clutches as
   the board applies them (the commands received over the wire, after ``clutch_delay``; both
   engaged when the host's heartbeat stops or the board is reset), published once at start too. A
   release is applied only when the board's own landings corroborate it (``release_max_age``;
@@ -24,7 +24,7 @@ serial and CAN adapters can be driven by the simulated walker:
   frame); ``seed`` (setting any of them restarts the random stream from it).
 * One-shot actions, services (std_srvs/Trigger), with their parameter:
 
-  - ``~/stall`` (``/kw_board_emulator/stall``): the board sends nothing for ``stall_duration``
+  - ``~/stall`` (``/kw_board_emulator/stall`` in the root namespace): the board sends nothing for ``stall_duration``
     s from now; what it makes meanwhile leaves late, in order, when the stall ends; it still
     receives and applies clutch commands;
   - ``~/reset`` (``/kw_board_emulator/reset``): the board restarts: boot id + 1, switch events
@@ -46,10 +46,11 @@ from std_srvs.srv import Trigger
 
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
-from kw_sim_node.node_support import Inbox, Param, spin_node
+from kw_contract import topics
+from kw_contract.node_support import Inbox, Param, spin_node
+from kw_contract.qos import qos
 
 from kw_controller_node.board_msgs import clutch_state_msg, switch_of
-from kw_controller_node.boards.sim_board import CLUTCH_STATE_QOS, SWITCHES_QOS
 from kw_controller_node.emulator import BoardEmulator, CanLink, EmulatorLink, FaultInjection, SerialPtyLink
 from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US
 from kw_controller_node.signals import ClutchCommand
@@ -107,15 +108,17 @@ class BoardEmulatorNode(WireNode):
     def _setup(self) -> None:
         self.faults = FaultInjection(**{f: self.value(p) for p, f in FAULT_FIELDS.items()})
         link, self.location = self._make_link()
-        self.clutch_pub = self.create_publisher(ClutchStateMsg, "/board/clutch_state", CLUTCH_STATE_QOS)
+        self.clutch_pub = self.create_publisher(ClutchStateMsg, topics.BOARD_CLUTCH_STATE.name,
+                                                qos(topics.BOARD_CLUTCH_STATE))
         self._inbox: Inbox[tuple[ClutchCommand, int, int, Time]] = Inbox(self, self._publish_clutch)
         self.emulator = BoardEmulator(link, on_clutch=self._on_clutch, on_refusal=self._on_refusal,
                                       faults=self.faults, heartbeat_period=self.value("heartbeat_period"),
                                       host_timeout=self.value("host_timeout"),
                                       release_max_age=self.value("release_max_age"))
-        self.switch_sub = self.create_subscription(SwitchEventMsg, "/board/switches", self._on_switch, SWITCHES_QOS)
-        self.create_service(Trigger, "~/stall", self._srv_stall)
-        self.create_service(Trigger, "~/reset", self._srv_reset)
+        self.switch_sub = self.create_subscription(SwitchEventMsg, topics.BOARD_SWITCHES.name, self._on_switch,
+                                                   qos(topics.BOARD_SWITCHES))
+        self.create_service(Trigger, topics.EMULATOR_STALL, self._srv_stall)
+        self.create_service(Trigger, topics.EMULATOR_RESET, self._srv_reset)
         self.bad_switch_events = 0
         self._publish_clutch((self.emulator.clutches, 0, self.emulator.now_us(), self.get_clock().now()))
         self.emulator.start()
@@ -148,7 +151,7 @@ class BoardEmulatorNode(WireNode):
             switch = switch_of(msg)
         except ValueError as exc:
             self.bad_switch_events += 1
-            self.get_logger().warning(f"/board/switches: dropped an event: {exc}")
+            self.get_logger().warning(f"{self.switch_sub.topic_name}: dropped an event: {exc}")
             return
         self.emulator.switch(switch, bool(msg.closed))
 

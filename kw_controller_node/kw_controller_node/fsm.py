@@ -55,22 +55,24 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Optional
 
-from kw_sim_node.joints import LegPair
+from kw_contract.codes import ControllerStateCode as Code
+from kw_contract.joints import LegPair
 
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 
 
 class FsmState(IntEnum):
-    """States of the machine; 0..3 are the walking cycle of thesis Fig. 4-5, in order."""
+    """States of the machine; 0..3 are the walking cycle of thesis Fig. 4-5, in order. The values
+    are those ``ControllerState.fsm_state`` publishes."""
 
-    WAIT_INNER_KNEE = 0
-    WAIT_INNER_HEEL = 1
-    WAIT_OUTER_KNEE = 2
-    WAIT_OUTER_HEEL = 3
-    DISARMED = 4
-    FALLEN = 5
-    LINK_LOST = 6
-    SYNCING = 7  # armed, both engaged, waiting for a heelstrike to know which pair stands
+    WAIT_INNER_KNEE = Code.WAIT_INNER_KNEESTRIKE
+    WAIT_INNER_HEEL = Code.WAIT_INNER_HEELSTRIKE
+    WAIT_OUTER_KNEE = Code.WAIT_OUTER_KNEESTRIKE
+    WAIT_OUTER_HEEL = Code.WAIT_OUTER_HEELSTRIKE
+    FALLEN = Code.FALLEN
+    LINK_LOST = Code.LINK_LOST
+    SYNCING = Code.SYNCING  # armed, both engaged, waiting for a heelstrike to know which pair stands
+    DISARMED = Code.DISARMED
 
     @property
     def walking(self) -> bool:

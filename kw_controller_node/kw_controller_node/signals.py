@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 
 
 class Switch(IntEnum):

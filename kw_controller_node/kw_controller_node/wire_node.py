@@ -18,7 +18,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from kw_sim_node.node_support import Param, check_choices, declare_all
+from kw_contract.node_support import Param, check_choices, declare_all
 
 from kw_controller_node.protocol.can_frames import DEFAULT_BASE_ID
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 from kw_controller_node.fsm import DOUBTS, ClutchFsm, FaultKind, FsmError, FsmState, Outcome
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, Switch
 

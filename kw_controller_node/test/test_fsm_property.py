@@ -12,7 +12,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 from kw_controller_node.fsm import DOUBTS, ClutchFsm, FsmState, Outcome
 from kw_controller_node.signals import Switch
 

@@ -40,7 +40,7 @@ from typing import Optional, Union
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 from kw_controller_node.boards.events import BoardFault, SwitchReceived
 from kw_controller_node.boards.link import BoardLink, HeartbeatBelieved, react
 from kw_controller_node.fsm import ClutchFsm, FaultKind

@@ -22,11 +22,11 @@ integration by parts and only the angles and their first differences enter (the 
 :func:`weak_form_rows`); each of the three equations is normalised by the size of its terms;
 and the fit is on the five physical parameters within bounds.
 
-W and a(params) are the model library's (:mod:`kw_sim_node.walker.regressor`, checked there
+W and a(params) are the model library's (:mod:`kw_walker.regressor`, checked there
 against the symbolic derivation); the entries of ``a`` carry the library's names
-(:data:`~kw_sim_node.walker.regressor.PARAMETER_NAMES`: H11, H12, H13, G1, H22, H23, G2, H33, G3,
+(:data:`~kw_walker.PARAMETER_NAMES`: H11, H12, H13, G1, H22, H23, G2, H33, G3,
 the thesis's a1..a9). The weak form needs W split as d/dt P + R, which is derived symbolically
-from the library's derivation (:mod:`kw_sim_node.walker.derivation`), the single source of the
+from the library's derivation (:func:`kw_walker.derive`), the single source of the
 equations; the tests check that split against the library's W.
 """
 from __future__ import annotations
@@ -38,8 +38,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from kw_sim_node.walker.params import WalkerParams
-from kw_sim_node.walker.regressor import PARAMETER_NAMES, base_parameters, reduced_regressor, regressor_matrix
+from kw_walker import PARAMETER_NAMES, WalkerParams, base_parameters, reduced_regressor, regressor_matrix
 
 if TYPE_CHECKING:
     from kw_mocap_node.kinematics import PlanarKinematics
@@ -83,7 +82,7 @@ def _weak_functions() -> tuple[Callable, Callable]:
     """
     import sympy as sp
 
-    from kw_sim_node.walker.derivation import derive
+    from kw_walker import derive
 
     d = derive()
     s = d.sym
@@ -431,7 +430,7 @@ class SwingComparison:
 
     def plot(self, path: str) -> None:
         """Write a PNG: measured (solid) and simulated (dashed) q1, q2, q3 over the phase."""
-        from kw_sim_node.walker.plots import pyplot, save_figure
+        from kw_walker import pyplot, save_figure
 
         fig, ax = pyplot().subplots(figsize=(7, 4))
         for k, (name, color) in enumerate(zip(("q1 stance", "q2 swing thigh", "q3 swing shank"), ("tab:blue", "tab:green", "tab:red"))):

@@ -29,7 +29,7 @@ from typing import Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
 DEFAULT_CUTOFF_HZ = 10.0

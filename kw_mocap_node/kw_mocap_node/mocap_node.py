@@ -1,6 +1,6 @@
-"""``kw_mocap_node``: replays motion-capture files (Vicon CSV exports, C3D) on ``/mocap/planar``
-and ``/mocap/joint_states``, and estimates the walker's parameters over the replayed data
-(``/mocap/estimate``).
+"""``kw_mocap_node``: replays motion-capture files (Vicon CSV exports, C3D) on ``mocap/planar``
+and ``mocap/joint_states``, and estimates the walker's parameters over the replayed data
+(``mocap/estimate``).
 
 Parameters: the table ``PARAMETERS`` below (docs/reference.md lists it); each is validated when
 set, and a refused value keeps the old one and says why. A ``file`` set at run time is read,
@@ -10,7 +10,7 @@ or the missing markers with the closest present), where ``ros2 param set`` or ``
 shows it.
 
 Every frame of a pass is published exactly once, in order, on both topics (QoS: reliable,
-keep last 1000, see docs/architecture.md); ``header.stamp`` is the pass's start plus the frame's
+keep last 1000, see kw_contract.topics); ``header.stamp`` is the pass's start plus the frame's
 time. At the end of a pass the node logs the count of frames and the trial's report (gaps,
 frame numbers absent from the file, a dropped truncated row) and publishes them on
 ``/diagnostics`` (status ``kw_mocap_node: replay``); a file that fails is published there at
@@ -34,10 +34,11 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
-from kw_sim_node.node_support import NodeFinished, Param, declare_all, spin_node
+from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
+from kw_contract import topics
+from kw_contract.node_support import NodeFinished, Param, declare_all, spin_node
+from kw_contract.qos import qos
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, load_skeleton_map
@@ -46,8 +47,6 @@ from kw_mocap_node.vicon import ViconFormatError
 
 NODE_NAME = "kw_mocap_node"
 FRAME_ID = "mocap_sagittal"
-STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 REPLAY_STATUS = f"{NODE_NAME}: replay"
 """Name of the ``/diagnostics`` status published at the end of each pass, or when a file fails."""
 ACK_WAIT_S = 10.0
@@ -93,10 +92,11 @@ class MocapNode(Node):
         self.add_on_set_parameters_callback(self._validate)
 
         self._smap = resolve_map(self.get_parameter("skeleton_map").value)
-        self._pub_planar = self.create_publisher(PlanarMsg, "/mocap/planar", STREAM_QOS)
-        self._pub_joints = self.create_publisher(JointState, "/mocap/joint_states", STREAM_QOS)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_service(EstimateParameters, "/mocap/estimate", self._on_estimate)
+        self._pub_planar = self.create_publisher(PlanarMsg, topics.MOCAP_PLANAR.name, qos(topics.MOCAP_PLANAR))
+        self._pub_joints = self.create_publisher(JointState, topics.MOCAP_JOINT_STATES.name,
+                                                 qos(topics.MOCAP_JOINT_STATES))
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos(topics.DIAGNOSTICS))
+        self.create_service(EstimateParameters, topics.MOCAP_ESTIMATE, self._on_estimate)
 
         self._trial: Optional[Trial] = None   # the file being (or last) replayed
         self._playing = False

@@ -32,7 +32,7 @@ the hip's horizontal travel onto +x; or a fixed angle. After it, x points forwar
 direction), y left, z up; if the hip travels towards -x (left and right swapped in the map) the
 rotation is turned by pi and :attr:`PlanarData.flipped` says so.
 
-Link angles follow the model's convention (``kw_sim_node.joints``): from the true vertical,
+Link angles follow the model's convention (``kw_contract.joints``): from the true vertical,
 positive when the link's lower end is ahead of (at larger x than) its upper end.
 
 Gap policy: ``leave`` keeps NaN wherever an input is missing; ``fill`` interpolates each input

@@ -7,7 +7,7 @@ reads this layout. The walk is drawn in its own plane (x forward, z up), then tu
 vertical by ``plane_rotation`` and moved to ``origin``, as a trial in a lab would be.
 Noise (Gaussian, per coordinate) and gaps (runs of empty cells) are optional and seeded.
 The walk itself is the model library's: :func:`simulate_walk` samples a
-:class:`kw_sim_node.walker.model.Walker` and takes the accelerations from its equations of motion.
+:class:`kw_walker.Walker` and takes the accelerations from its equations of motion.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from kw_mocap_node.planar import rotation_about_vertical
 from kw_mocap_node.vicon.writer import write_vicon_csv
 
 if TYPE_CHECKING:
-    from kw_sim_node.walker.params import WalkerParams
+    from kw_walker import WalkerParams
 
 PAIR_LEGS: dict[str, tuple[str, str]] = {"inner": ("IL", "IR"), "outer": ("OL", "OR")}
 """The legs of each pair, as marker-name suffixes."""
@@ -131,11 +131,13 @@ class SimulatedWalk:
 
     def hip(self) -> np.ndarray:
         """(n, 2) hip position: the stance foot plus the library's hip point relative to it."""
-        return self.foot + _points(self.q, self.params, _HIP)
+        from kw_walker import points
+
+        return self.foot + points(self.q, self.params)["hip"]
 
     def pair_angles(self) -> tuple[np.ndarray, np.ndarray]:
         """(inner, outer): (n, 2) thigh and shank angles of each pair."""
-        from kw_sim_node.joints import LegPair
+        from kw_contract.joints import LegPair
 
         st = np.column_stack([self.q[:, 0], self.q[:, 0]])
         sw = self.q[:, 1:3]
@@ -143,36 +145,12 @@ class SimulatedWalk:
         return np.where(inner_stands, st, sw), np.where(inner_stands, sw, st)
 
 
-_HIP, _SWING_FOOT = 2, 6
-"""Rows of the library's ``dynamics.point_kinematics``: the hip and the swing foot."""
-
-
-def _points(q: np.ndarray, params: "WalkerParams", row: int) -> np.ndarray:
-    """(n, 2) position of point ``row`` of ``dynamics.point_kinematics`` relative to the stance foot."""
-    from kw_sim_node.walker.dynamics import point_kinematics
-
-    pa = params.as_array()
-    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-    return np.array([point_kinematics(np.ascontiguousarray(qi), pa)[0][row] for qi in q]).reshape(-1, 2)
-
-
 def thesis_fixed_point() -> np.ndarray:
     """The thesis's printed fixed point (q1, q2, q3, dq1, dq2, dq3) right after a heel strike (knee straight)."""
-    from kw_sim_node.walker.analysis import PRINTED_FIXED_POINT
+    from kw_walker import PRINTED_FIXED_POINT
 
     q1, q2, d1, d2 = PRINTED_FIXED_POINT
     return np.array([q1, q2, q2, d1, d2, d2])
-
-
-def _accelerations(y: np.ndarray, unlocked: np.ndarray, params: "WalkerParams") -> np.ndarray:
-    """(n, 3) ddq of states y (n, 6) from the library's equations of motion of each sample's phase."""
-    from kw_sim_node.walker import dynamics as D
-
-    k = D.constants(params.as_array())
-    out = np.empty((y.shape[0], 3))
-    for i, (yi, free) in enumerate(zip(np.ascontiguousarray(y), unlocked)):
-        (D.accel_unlocked if free else D.accel_locked)(yi, k, out[i])
-    return out
 
 
 def simulate_walk(
@@ -188,7 +166,7 @@ def simulate_walk(
 ) -> SimulatedWalk:
     """Simulate the kneed walker from ``y0`` (default :func:`thesis_fixed_point`) with the model library.
 
-    The library's :class:`~kw_sim_node.walker.model.Walker` (accurate integrator with
+    The library's :class:`~kw_walker.Walker` (accurate integrator with
     tolerances ``rtol``/``atol``, events located to machine precision) is run one walking step
     at a time, and its dense output sampled at ``k / rate`` (k = 0, 1, ...) up to ``duration``;
     the pair ``stance`` (a LegPair value) stands first, with the knee free if ``unlocked``.
@@ -196,9 +174,8 @@ def simulate_walk(
     ``stop_at_knee_strike``, at the first knee strike. A state the library refuses (a
     hyperextended knee, the hip at the ground, ...) raises its ValueError.
     """
-    from kw_sim_node.joints import LegPair
-    from kw_sim_node.walker.model import EventType, Phase, SimConfig, Walker, WalkerState
-    from kw_sim_node.walker.params import WalkerParams
+    from kw_walker import (EventType, LegPair, Phase, SimConfig, Walker, WalkerParams, WalkerState, accelerations,
+                           points)
 
     if not (duration >= 0 and rate > 0):
         raise ValueError(f"simulate_walk: need duration >= 0 s and rate > 0 Hz, got {duration}, {rate}")
@@ -241,7 +218,7 @@ def simulate_walk(
             break
         # The swing foot lands and becomes the stance foot (the core moves its foot the same way).
         h = heels[-1]
-        foot = np.array(h.stance_foot) + _points(np.array(h.q_minus), walker.params, _SWING_FOOT)[0]
+        foot = np.array(h.stance_foot) + points(np.array(h.q_minus), walker.params)["swing_foot"][0]
     if chunks:
         t, q, dq, unl, st, ft = (np.concatenate(c) for c in zip(*chunks))
     else:
@@ -249,7 +226,7 @@ def simulate_walk(
         unl, st = unl.astype(bool), st.astype(np.int8)
     # The dense output carries q3 and dq3 on their own: make the locked knee exactly straight.
     q[~unl, 2], dq[~unl, 2] = q[~unl, 1], dq[~unl, 1]
-    ddq = _accelerations(np.hstack([q, dq]), unl, walker.params)
+    ddq = accelerations(q, dq, unl, walker.params)
     return SimulatedWalk(t, q, dq, ddq, unl, st, ft, events, walker.params, fell)
 
 

@@ -6,9 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kw_sim_node.walker.params import WalkerParams
+from kw_walker import WalkerParams, base_parameters, regressor_matrix
 from kw_mocap_node import estimate_cli
-from kw_sim_node.walker.regressor import base_parameters, regressor_matrix
 from kw_mocap_node.estimation import (
     compare_swing,
     estimate_bounded,
@@ -181,7 +180,7 @@ def test_weak_split_of_the_derivation_agrees_with_the_library_regressor() -> Non
 
 
 def test_estimate_dispatches_by_name_and_names_the_library_parameters(walk) -> None:
-    from kw_sim_node.walker.regressor import PARAMETER_NAMES
+    from kw_walker import PARAMETER_NAMES
     from kw_mocap_node.estimation import METHODS, estimate
 
     s = _exact_samples(walk)

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kw_sim_node.joints import LegPair
+from kw_contract.joints import LegPair
 from kw_mocap_node.kinematics import (
     HEEL_STRIKE,
     KNEE_LOCK,

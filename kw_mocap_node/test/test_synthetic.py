@@ -7,10 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from kw_sim_node.joints import LegPair
-from kw_sim_node.walker.derivation import derive, numeric
-from kw_sim_node.walker.model import EventType, Phase, SimConfig, Walker, WalkerState
-from kw_sim_node.walker.params import WalkerParams
+from kw_contract.joints import LegPair
+from kw_walker import EventType, Phase, SimConfig, Walker, WalkerParams, WalkerState, derive, numeric
 from kw_mocap_node.synthetic import simulate_walk, thesis_fixed_point
 
 P = WalkerParams()

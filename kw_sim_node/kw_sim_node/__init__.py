@@ -1,1 +1,1 @@
-"""The kneed passive dynamic walker: model library (walker), analysis CLI and the simulation node."""
+"""The kneed walker simulated live on ROS 2: the simulation node (sim_node) and its URDF (urdf)."""

@@ -1,11 +1,11 @@
 """kw_sim_node: the kneed walker simulated live on ROS 2.
 
-The node owns a :class:`kw_sim_node.walker.model.Walker` and maps it onto ROS: it advances the
+The node owns a :class:`kw_walker.Walker` and maps it onto ROS: it advances the
 walker in step with the wall clock (times ``real_time_factor``; 0 means as fast as possible),
 publishes samples of the integrator's dense output at the exact publish times (every
 1/``publish_rate`` s of simulation time), each event at its exact time, and the switch
 transitions the robot's board would report. In ``clutch`` knee mode it takes the clutches from
-``/board/clutch_state``. Topics, QoS and services: docs/architecture.md; the clutch rules:
+``board/clutch_state``. Topics, QoS and services: kw_contract.topics, docs/architecture.md; the clutch rules:
 docs/model.md.
 """
 from __future__ import annotations
@@ -23,22 +23,21 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
-from kw_sim_node.node_support import Param, check_choices, declare_all, spin_node
+from kw_contract import topics as T
+from kw_contract.joints import JOINT_NAMES, joint_positions, joint_velocities
+from kw_contract.node_support import Param, check_choices, declare_all, spin_node
+from kw_contract.qos import qos
 from kw_sim_node.urdf import walker_urdf
-from kw_sim_node.walker.analysis import default_state
-from kw_sim_node.walker.model import (
-    INTEGRATORS, KNEE_MODES, SCUFF_POLICIES, Event, EventType, FlatTerrain, Phase, ProfileTerrain, RandomTerrain,
-    SimConfig, Terrain, Walker, WalkerState,
+from kw_walker import (
+    INTEGRATORS, KNEE_MODES, MODELS, SCUFF_POLICIES, Event, EventType, FlatTerrain, LegPair, Phase, ProfileTerrain,
+    RandomTerrain, SimConfig, Terrain, Walker, WalkerParams, WalkerState, default_state, load_params, preset,
 )
-from kw_sim_node.walker.params import MODELS, WalkerParams, load_params, preset
 
 NODE_NAME = "kw_sim_node"
 MODEL_PARAMETERS = ("a1", "b1", "a2", "b2", "mH", "mt", "ms", "g", "slope")
@@ -61,12 +60,6 @@ SET_DOWN_HOLD = 0.5
 # walk survives about 50 ms of clutch delay).
 MAX_CATCH_UP_CLUTCH = 0.005
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-SWITCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 _PHASE_CODES = {Phase.UNLOCKED: WalkerStateMsg.PHASE_UNLOCKED, Phase.CAPPED: WalkerStateMsg.PHASE_UNLOCKED,
                 Phase.LOCKED: WalkerStateMsg.PHASE_LOCKED, Phase.FALLEN: WalkerStateMsg.PHASE_FALLEN}
 _EVENT_CODES = {EventType.KNEE_STRIKE: GaitEvent.KNEE_STRIKE, EventType.KNEE_CAP: GaitEvent.KNEE_STRIKE,
@@ -84,7 +77,7 @@ PARAMETERS = (
           choices=INTEGRATORS, read_only=True),
     Param("scuff", "ignore", "foot scuffing: ignore, or fall (the swing foot through the ground is a fall)",
           choices=SCUFF_POLICIES),
-    Param("knee_mode", "passive", "passive (knees lock at knee strike) or clutch (from /board/clutch_state)",
+    Param("knee_mode", "passive", "passive (knees lock at knee strike) or clutch (from board/clutch_state)",
           choices=KNEE_MODES),
     Param("publish_rate", 1000.0, "samples per second of simulation time, Hz", limits=(1.0, 10000.0)),
     Param("real_time_factor", 1.0, "simulation time per wall time; 0: as fast as possible", limits=(0.0, 1000.0)),
@@ -96,13 +89,13 @@ PARAMETERS = (
     Param("terrain_seed", 0, "seed of the random terrain", limits=(0, 2**31 - 1), read_only=True),
     Param("terrain_file", "", "footstep heights, one per line, m (terrain: file)", read_only=True),
     Param("initial_state", [0.0], "q1 q2 q3 dq1 dq2 dq3 (rad, rad/s) just after heel strike, the state of the "
-          "start and of /walker/reset; [0.0] (one value): the fixed point"),
+          "start and of walker/reset; [0.0] (one value): the fixed point"),
     # The outer pair stands first, so that the inner pair swings first: the order of the
     # controller's cycle (inside kneestrike, inside heelstrike, ...).
     Param("initial_stance", "outer", "the leg pair standing at the start", choices=PAIRS, read_only=True),
     Param("auto_reset", False, "after a fall, reset to initial_state"),
     Param("auto_reset_delay", 1.0, "wall time from a fall to the automatic reset, s", limits=(0.0, 60.0)),
-    Param("max_step_request", 10000, "most heel strikes one /walker/step request may ask for",
+    Param("max_step_request", 10000, "most heel strikes one walker/step request may ask for",
           limits=(1, 1_000_000)),
 )
 
@@ -155,25 +148,26 @@ class SimNode(Node):
             model=self._value("model"), source=f"node {NODE_NAME}")
         self.config = SimConfig(model=self._value("model"), integrator=self._value("integrator"),
                                 scuff=self._value("scuff"), knee_mode=self._value("knee_mode"))
-        self.walker = Walker(self.params, self.config, terrain=self._terrain())
         self.fixed_point = default_state(self.params, self.config)
-        self.walker.reset(self._initial_state(self._value("initial_state")), stance=self._stance())
+        self.walker = Walker(self.params, self.config, self._initial_state(self._value("initial_state")),
+                             stance=self._stance(), terrain=self._terrain())
 
-        self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
-        self.pub_state = self.create_publisher(WalkerStateMsg, "/walker/state", STREAM_QOS)
-        self.pub_events = self.create_publisher(GaitEvent, "/walker/events", EVENT_QOS)
-        self.pub_switches = self.create_publisher(SwitchEvent, "/board/switches", SWITCH_QOS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)
-        self.pub_description = self.create_publisher(String, "/robot_description", LATCHED_QOS)
+        self.pub_joints = self.create_publisher(JointState, T.JOINT_STATES.name, qos(T.JOINT_STATES))
+        self.pub_state = self.create_publisher(WalkerStateMsg, T.WALKER_STATE.name, qos(T.WALKER_STATE))
+        self.pub_events = self.create_publisher(GaitEvent, T.WALKER_EVENTS.name, qos(T.WALKER_EVENTS))
+        self.pub_switches = self.create_publisher(SwitchEvent, T.BOARD_SWITCHES.name, qos(T.BOARD_SWITCHES))
+        self.pub_clock = self.create_publisher(Clock, T.CLOCK.name, qos(T.CLOCK))
+        self.pub_description = self.create_publisher(String, T.ROBOT_DESCRIPTION.name, qos(T.ROBOT_DESCRIPTION))
         self.pub_description.publish(String(data=walker_urdf(self.params)))
-        self.create_subscription(ClutchState, "/board/clutch_state", self._on_clutch_state, LATCHED_QOS)
-        self.create_service(Trigger, "/walker/reset", self._srv_reset)
-        self.create_service(SetWalkerState, "/walker/set_state", self._srv_set_state)
-        self.create_service(Trigger, "/walker/pause", self._srv_pause)
-        self.create_service(Trigger, "/walker/resume", self._srv_resume)
+        self.create_subscription(ClutchState, T.BOARD_CLUTCH_STATE.name, self._on_clutch_state,
+                                 qos(T.BOARD_CLUTCH_STATE))
+        self.create_service(Trigger, T.WALKER_RESET, self._srv_reset)
+        self.create_service(SetWalkerState, T.WALKER_SET_STATE, self._srv_set_state)
+        self.create_service(Trigger, T.WALKER_PAUSE, self._srv_pause)
+        self.create_service(Trigger, T.WALKER_RESUME, self._srv_resume)
         # A coroutine callback holds its callback group until it returns: in the node's default
         # (mutually exclusive) group a waiting step request would stop the timer that walks it.
-        self.create_service(StepWalker, "/walker/step", self._srv_step, callback_group=ReentrantCallbackGroup())
+        self.create_service(StepWalker, T.WALKER_STEP, self._srv_step, callback_group=ReentrantCallbackGroup())
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.switch_sequence = 0
@@ -182,7 +176,7 @@ class SimNode(Node):
         # In clutch mode the robot is held until the board has said which clutches are engaged.
         self.clock = _Clock(paused=self.config.knee_mode == "clutch")
         if self.clock.paused:
-            self.get_logger().info("clutch knees: waiting for the first /board/clutch_state before walking")
+            self.get_logger().info("clutch knees: waiting for the first board/clutch_state before walking")
         self._restart_sampling()
         self._fall_wall_time: Optional[float] = None
         self._stepping: Optional[_StepRequest] = None

@@ -2,7 +2,7 @@
 
 The tree is rooted at ``hip``, a frame that keeps gravity's vertical (the walker has no torso).
 Each leg pair hangs from it: ``<pair>_thigh`` on joint ``<pair>_hip``, ``<pair>_shank`` on joint
-``<pair>_knee``, with the joint conventions of :mod:`kw_sim_node.joints` (hip: axis (0, -1, 0),
+``<pair>_knee``, with the joint conventions of :mod:`kw_contract.joints` (hip: axis (0, -1, 0),
 positive with the knee ahead; knee: axis (0, 1, 0), flexion positive). The inertias are the
 model's point masses (Fig. 3-1): ``mH`` at the hip, ``mt`` on each thigh at ``b2`` below the hip,
 ``ms`` on each shank at ``b1`` below the knee; a pair of legs is one link, as in the model. The
@@ -10,7 +10,7 @@ visuals draw the robot's four legs: the inner pair close together, the outer pai
 """
 from __future__ import annotations
 
-from kw_sim_node.walker.params import WalkerParams
+from kw_walker import WalkerParams
 
 # Lateral offsets of the drawn legs (m): visual only, the model is planar.
 _LEG_OFFSETS = {"inner": (-0.04, 0.04), "outer": (-0.16, 0.16)}
@@ -68,7 +68,7 @@ def walker_urdf(params: WalkerParams, name: str = "kneed_walker") -> str:
 
 def main() -> None:
     """Print the URDF of the default parameters (the file shipped in ``urdf/``)."""
-    from kw_sim_node.walker.params import preset
+    from kw_walker import preset
 
     print(walker_urdf(preset("default")), end="")
 

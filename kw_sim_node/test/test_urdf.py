@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kw_sim_node.joints import JOINT_NAMES, LegPair, joint_positions
+from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions
 from kw_sim_node.urdf import walker_urdf
-from kw_sim_node.walker.params import preset
+from kw_walker import preset
 
 SHIPPED = Path(__file__).resolve().parents[1] / "urdf" / "kneed_walker.urdf"
 

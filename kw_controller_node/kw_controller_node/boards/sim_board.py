@@ -1,14 +1,14 @@
 """The board ``sim``: kw_sim_node's switch and clutch topics instead of a wire.
 
 This is the one board whose wire is ROS itself, so unlike the serial and CAN boards it lives on a
-node: it subscribes ``/board/switches`` (kw_msgs/SwitchEvent, from the simulator) and publishes
-``/board/clutch_state`` (kw_msgs/ClutchState, transient local) itself, playing the board that
+node: it subscribes ``board/switches`` (kw_msgs/SwitchEvent, from the simulator) and publishes
+``board/clutch_state`` (kw_msgs/ClutchState, transient local) itself, playing the board that
 applies each command at once. Its callbacks run on the node's executor thread, so the listener is
 called there too.
 
 It implements :class:`kw_controller_node.boards.interface.BoardAdapter`, as the wire boards do:
 
-* The link is up while ``/board/switches`` has a publisher (the simulator runs), checked every
+* The link is up while ``board/switches`` has a publisher (the simulator runs), checked every
   ``watch_period`` seconds and on every event; it goes down when the last publisher leaves. At
   link up the safe state is published at once, as on a wire.
 * A command is applied at once: published as the clutch state, then acknowledged to the
@@ -28,8 +28,9 @@ import time
 from typing import Optional
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from kw_contract import topics
+from kw_contract.qos import qos
 from kw_msgs.msg import ClutchState as ClutchStateMsg
 from kw_msgs.msg import SwitchEvent as SwitchEventMsg
 
@@ -40,12 +41,6 @@ from kw_controller_node.fsm import FaultKind
 from kw_controller_node.protocol.acceptance import Rejection, SyncCounters, serial_delta
 from kw_controller_node.protocol.messages import U16, U32, ClutchAck, SwitchEvent
 from kw_controller_node.signals import ClutchCommand
-
-SWITCHES_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-"""``/board/switches``: events, reliable and deep (docs/architecture.md)."""
-CLUTCH_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""``/board/clutch_state``: a state a late joiner needs, transient local, keep last 1."""
 
 U32_SEQ = 0xFFFFFFFF
 
@@ -59,8 +54,8 @@ class SimBoard(BoardAdapter):
         watch_period: seconds between checks of the switch topic's publishers.
     """
 
-    def __init__(self, node: Node, listener: Listener, *, switch_topic: str = "/board/switches",
-                 clutch_topic: str = "/board/clutch_state", watch_period: float = 0.1) -> None:
+    def __init__(self, node: Node, listener: Listener, *, switch_topic: str = topics.BOARD_SWITCHES.name,
+                 clutch_topic: str = topics.BOARD_CLUTCH_STATE.name, watch_period: float = 0.1) -> None:
         if not watch_period > 0:
             raise ValueError(f"watch_period must be > 0 s, got {watch_period!r}")
         super().__init__(listener)
@@ -82,8 +77,9 @@ class SimBoard(BoardAdapter):
         """Make the subscription, the publisher and the watch timer."""
         if self._sub is not None:
             raise RuntimeError("SimBoard is already open")
-        self._pub = self.node.create_publisher(ClutchStateMsg, self.clutch_topic, CLUTCH_STATE_QOS)
-        self._sub = self.node.create_subscription(SwitchEventMsg, self.switch_topic, self._on_switch, SWITCHES_QOS)
+        self._pub = self.node.create_publisher(ClutchStateMsg, self.clutch_topic, qos(topics.BOARD_CLUTCH_STATE))
+        self._sub = self.node.create_subscription(SwitchEventMsg, self.switch_topic, self._on_switch,
+                                                  qos(topics.BOARD_SWITCHES))
         self._timer = self.node.create_timer(self.watch_period, self._watch)
         self.stats.connects += 1
 

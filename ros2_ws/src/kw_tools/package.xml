@@ -9,7 +9,9 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>kw_msgs</exec_depend>
-  <exec_depend>kw_sim_node</exec_depend>
+  <exec_depend>kw_contract</exec_depend>
+  <exec_depend>kw_walker</exec_depend>
+  <exec_depend>kw_mocap_node</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
 
+from kw_contract import topics
+from kw_contract.codes import ControllerStateCode
 from kw_mocap_node.trial import add_reader_options
 
 # How long a stopped node gets to exit on SIGINT before it is killed (s).
@@ -44,9 +46,6 @@ STOP_TIMEOUT = 10.0
 STATUS_PERIOD = 0.5
 LOG_TAIL = 5  # lines of a failed node's log shown on the console
 REPORT_SHOWN = 3  # entries of a replay's report (gaps, holes) on the console; summary.json has all
-# ControllerState.fsm_state, in words.
-CONTROLLER_STATES = {0: "waits inner knee", 1: "waits inner heel", 2: "waits outer knee", 3: "waits outer heel",
-                     4: "FALLEN", 5: "LINK LOST", 6: "SYNCING", 7: "DISARMED"}
 # Profiles whose controller bringup arms once the board link is up (the robot profiles start
 # disarmed unless --arm is given: arming is the user's call).
 ARMED_PROFILES = ("hil-serial", "hil-can")
@@ -82,11 +81,11 @@ class BringupError(RuntimeError):
 
 def _sim(clutch: bool) -> NodeSpec:
     params = {"knee_mode": "clutch"} if clutch else {}
-    return NodeSpec("kw_sim_node", ["kw_sim_node"], "/walker/state", params)
+    return NodeSpec("kw_sim_node", ["kw_sim_node"], topics.WALKER_STATE.name, params)
 
 
 def _controller(params: dict[str, str]) -> NodeSpec:
-    return NodeSpec("kw_controller_node", ["kw_controller_node"], "/controller/state", params)
+    return NodeSpec("kw_controller_node", ["kw_controller_node"], topics.CONTROLLER_STATE.name, params)
 
 
 def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpec], list[subprocess.Popen]]:
@@ -96,7 +95,7 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
         return [_sim(clutch=False)], helpers
     if args.profile == "hil-serial":
         port = run_dir / "board.pty"
-        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], "/board/clutch_state",
+        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], topics.BOARD_CLUTCH_STATE.name,
                             {"link": "serial", "port_link": str(port)})
         return [emulator, _controller({"board": "serial", "serial_port": str(port)}), _sim(clutch=True)], helpers
     if args.profile == "hil-can":
@@ -112,7 +111,7 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
             if time.monotonic() > deadline:
                 raise BringupError("socat did not make its pty pair within 5 s")
             time.sleep(0.02)
-        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], "/board/clutch_state",
+        emulator = NodeSpec("kw_board_emulator", ["kw_board_emulator"], topics.BOARD_CLUTCH_STATE.name,
                             {"link": "can", "can_interface": "serial", "can_channel": str(board_end)})
         controller = _controller({"board": "can", "can_interface": "serial", "can_channel": str(host_end)})
         return [emulator, controller, _sim(clutch=True)], helpers
@@ -126,9 +125,9 @@ def profile_nodes(args: argparse.Namespace, run_dir: Path) -> tuple[list[NodeSpe
             if not args.map.is_file():
                 raise BringupError(f"mocap-replay: --map: no file {args.map}")
             params["skeleton_map"] = str(args.map.resolve())
-        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], "/mocap/planar", params,
+        return [NodeSpec("kw_mocap_node", ["kw_mocap_node"], topics.MOCAP_PLANAR.name, params,
                          late_parameters={"file": str(export)}, ends_run=True,
-                         streams=("/mocap/planar", "/mocap/joint_states"))], helpers
+                         streams=(topics.MOCAP_PLANAR.name, topics.MOCAP_JOINT_STATES.name))], helpers
     # On the robot a wire that cannot be opened ends the bringup at once, with the controller's reason.
     if args.profile == "robot-serial":
         return [_controller({"board": "serial", "serial_port": args.target, "exit_on_wire_error": "true"})], helpers
@@ -196,8 +195,8 @@ class Monitor:
         from diagnostic_msgs.msg import DiagnosticArray
         from kw_msgs.msg import ControllerState, GaitEvent, PlanarKinematics
 
+        from kw_contract.qos import qos
         from kw_mocap_node.mocap_node import REPLAY_STATUS
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
         self.rclpy = rclpy
@@ -209,16 +208,17 @@ class Monitor:
         self.falls: list[str] = []
         self.controller: Optional[ControllerState] = None
         self.latencies: list[float] = []
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(GaitEvent, "/walker/events", self._on_event, deep)
-        self.node.create_subscription(ControllerState, "/controller/state", self._on_controller, latched)
-        self.replay_frames: list[int] = []        # frame_index of each /mocap/planar message received
+        self.node.create_subscription(GaitEvent, topics.WALKER_EVENTS.name, self._on_event, qos(topics.WALKER_EVENTS))
+        self.node.create_subscription(ControllerState, topics.CONTROLLER_STATE.name, self._on_controller,
+                                      qos(topics.CONTROLLER_STATE))
+        self.replay_frames: list[int] = []        # frame_index of each mocap/planar message received
         self.replay_status: dict[str, str] = {}   # the last replay status on /diagnostics, its values
         self.replay_status_name = REPLAY_STATUS
         if replay:
-            self.node.create_subscription(PlanarKinematics, "/mocap/planar", self._on_planar, deep)
-            self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
+            self.node.create_subscription(PlanarKinematics, topics.MOCAP_PLANAR.name, self._on_planar,
+                                          qos(topics.MOCAP_PLANAR))
+            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
+                                          qos(topics.DIAGNOSTICS))
 
     def _on_planar(self, msg) -> None:
         self.replay_frames.append(msg.frame_index)
@@ -280,7 +280,7 @@ class Monitor:
         self.node.destroy_client(client)
 
     def arm_controller(self, timeout: float) -> str:
-        """Once the controller's board link is up, call ``/controller/arm``; its answer, or BringupError."""
+        """Once the controller's board link is up, call ``controller/arm``; its answer, or BringupError."""
         from std_srvs.srv import Trigger
 
         deadline = time.monotonic() + timeout
@@ -288,16 +288,16 @@ class Monitor:
             if time.monotonic() > deadline:
                 raise BringupError(f"kw_controller_node: board link not up within {timeout:g} s, not armed")
             self.spin(0.05)
-        client = self.node.create_client(Trigger, "/controller/arm")
+        client = self.node.create_client(Trigger, topics.CONTROLLER_ARM)
         try:
             while not client.service_is_ready():
                 if time.monotonic() > deadline:
-                    raise BringupError(f"kw_controller_node: /controller/arm did not come up within {timeout:g} s")
+                    raise BringupError(f"kw_controller_node: {client.srv_name} did not come up within {timeout:g} s")
                 self.spin(0.05)
             future = client.call_async(Trigger.Request())
             while not future.done():
                 if time.monotonic() > deadline:
-                    raise BringupError(f"kw_controller_node: no answer from /controller/arm within {timeout:g} s")
+                    raise BringupError(f"kw_controller_node: no answer from {client.srv_name} within {timeout:g} s")
                 self.spin(0.05)
         finally:
             self.node.destroy_client(client)
@@ -312,7 +312,11 @@ class Monitor:
         parts = [f"t {elapsed:6.1f} s", f"steps {len(self.heel_times):4d}", f"falls {len(self.falls)}"]
         if self.controller is not None:
             c = self.controller
-            parts += [f"controller {CONTROLLER_STATES.get(c.fsm_state, c.fsm_state)} {'armed' if c.armed else 'disarmed'}",
+            try:
+                state = ControllerStateCode(c.fsm_state).words
+            except ValueError:  # a code this bringup does not know: shown as it came
+                state = str(c.fsm_state)
+            parts += [f"controller {state} {'armed' if c.armed else 'disarmed'}",
                       f"link {'up' if c.link_up else 'DOWN'}", f"faults {c.faults}"]
             if math.isfinite(c.last_latency):
                 parts.append(f"latency {c.last_latency * 1e3:.2f} ms")
@@ -326,18 +330,17 @@ class Monitor:
 
 def model_step_period() -> float:
     """The step period of the model's fixed point (default parameters, accurate integrator), s."""
-    from kw_sim_node.walker.analysis import fixed_point
-    from kw_sim_node.walker.model import SimConfig
-    from kw_sim_node.walker.params import preset
+    from kw_walker import SimConfig, fixed_point, preset
 
     return fixed_point(preset("default"), SimConfig()).period
 
 
 def recorded_replay_frames(recording: Path) -> list[int]:
-    """frame_index of every /mocap/planar message in a recording, in the order written."""
+    """frame_index of every mocap/planar message in a recording, in the order written."""
     from mcap_ros2.reader import read_ros2_messages
 
-    return [m.ros_msg.frame_index for m in read_ros2_messages(str(recording), topics=["/mocap/planar"])]
+    recorded = read_ros2_messages(str(recording), topics=[topics.resolve(topics.MOCAP_PLANAR.name)])
+    return [m.ros_msg.frame_index for m in recorded]
 
 
 def summarise(monitor: Monitor, profile: str, elapsed: float, run_dir: Path, recording: Optional[Path]) -> dict:
@@ -396,7 +399,7 @@ def replay_problem(summary: dict) -> Optional[str]:
     if replay["published"] != replay["frames_in_file"]:
         return f"{replay['published']} of the file's {replay['frames_in_file']} frames were published"
     if "recorded" in replay and not replay["recorded"] == replay["recorded_distinct"] == replay["published"]:
-        return (f"the recording holds {replay['recorded']} /mocap/planar messages ({replay['recorded_distinct']} distinct "
+        return (f"the recording holds {replay['recorded']} mocap/planar messages ({replay['recorded_distinct']} distinct "
                 f"frames) for {replay['published']} published")
     return None
 
@@ -405,18 +408,21 @@ def plot_recording(recording: Path, out: Path) -> Path:
     """Joint angles, events and energy from a run's MCAP recording, as a PNG."""
     from mcap_ros2.reader import read_ros2_messages
 
-    from kw_sim_node.walker.plots import pyplot, save_figure
+    from kw_walker import pyplot, save_figure
 
+    # The recording holds the names as resolved: the stack's nodes run in the root namespace.
+    joint_states, walker_state, walker_events = (topics.resolve(t.name) for t in
+                                                 (topics.JOINT_STATES, topics.WALKER_STATE, topics.WALKER_EVENTS))
     joints_t, joints, energy_t, energy, events = [], [], [], [], []
     names: list[str] = []
-    for m in read_ros2_messages(str(recording), topics=["/joint_states", "/walker/state", "/walker/events"]):
+    for m in read_ros2_messages(str(recording), topics=[joint_states, walker_state, walker_events]):
         msg = m.ros_msg
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if m.channel.topic == "/joint_states":
+        if m.channel.topic == joint_states:
             joints_t.append(t)
             joints.append(list(msg.position))
             names = list(msg.name)
-        elif m.channel.topic == "/walker/state":
+        elif m.channel.topic == walker_state:
             energy_t.append(t)
             energy.append((msg.kinetic_energy, msg.potential_energy, msg.total_energy))
         else:
@@ -518,8 +524,8 @@ def run(args: argparse.Namespace) -> int:
                     if not proc.alive():
                         raise BringupError(proc.ended("exited while starting"))
                     if time.monotonic() > deadline:
-                        raise BringupError(f"{spec.name} did not come up: no {spec.ready_topic} within {args.timeout:g} s; "
-                                           f"see {proc.log_path}")
+                        raise BringupError(f"{spec.name} did not come up: no {topics.resolve(spec.ready_topic)} "
+                                           f"within {args.timeout:g} s; see {proc.log_path}")
                     if stop_requested:
                         raise KeyboardInterrupt
                     monitor.spin(0.05)
@@ -532,7 +538,8 @@ def run(args: argparse.Namespace) -> int:
                     for topic in spec.streams:
                         while not monitor.has_subscriber(topic):
                             if time.monotonic() > deadline:
-                                raise BringupError(f"the recorder did not subscribe to {topic} within {args.timeout:g} s")
+                                raise BringupError(f"the recorder did not subscribe to {topics.resolve(topic)} "
+                                                   f"within {args.timeout:g} s")
                             monitor.spin(0.05)
                 monitor.set_parameters(spec.name, spec.late_parameters, args.timeout)
         start = time.monotonic()

@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from kw_sim_node.walker.analysis import PRINTED_FIXED_POINT
-from kw_sim_node.walker.cli import SUBCOMMANDS, main
+from kw_walker.analysis import PRINTED_FIXED_POINT
+from kw_walker.cli import SUBCOMMANDS, main
 
 
 def test_registry_has_the_first_subcommands():

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from kw_sim_node.walker import _dop853_tableau as tab
-from kw_sim_node.walker import dynamics as D
-from kw_sim_node.walker.derivation import derive, numeric
-from kw_sim_node.walker.params import WalkerParams
-from kw_sim_node.walker.regressor import base_parameters, reduced_parameters, reduced_regressor, regressor_matrix
+from kw_walker import _dop853_tableau as tab
+from kw_walker import dynamics as D
+from kw_walker.derivation import derive, numeric
+from kw_walker.params import WalkerParams
+from kw_walker.regressor import base_parameters, reduced_parameters, reduced_regressor, regressor_matrix
 
 RNG = np.random.default_rng(7)
 

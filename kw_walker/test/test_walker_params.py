@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from kw_sim_node.walker.params import PRESETS, ParameterError, WalkerParams, load_params, preset
+from kw_walker.params import PRESETS, ParameterError, WalkerParams, load_params, preset
 
 
 def test_defaults_are_table_3_1():

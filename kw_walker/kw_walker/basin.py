@@ -26,7 +26,7 @@ import numpy as np
 
 from .model import SimConfig, StepMapper, reduced_from_state, state_from_reduced
 from .params import FIELD_NAMES, WalkerParams
-from .plots import pyplot, save_figure
+from .figures import pyplot, save_figure
 from .sweep import run_tasks
 
 __all__ = ["FELL", "CONVERGED", "WALKED", "OUTCOMES", "walk_outcome", "BasinResult", "compute_basin", "plot_basin",

@@ -10,31 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..joints import LegPair
+from .analysis import default_state
+from .figures import pyplot, save_figure
 from .model import EventType, SimConfig, Walker, WalkerState, energies
+from .pairs import LegPair
 from .params import WalkerParams
 
-__all__ = ["LimitCycle", "limit_cycle", "plot_limit_cycle", "EnergyTrace", "energy_trace", "plot_energy",
-           "pyplot", "save_figure"]
-
-
-def pyplot():
-    """matplotlib's pyplot on the Agg backend: figures for files, no screen needed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def save_figure(fig, path: str | Path, dpi: float | None = None) -> Path:
-    """Lay out, write (PNG by the suffix) and close a figure; the path written."""
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=dpi)
-    pyplot().close(fig)
-    return path
+__all__ = ["LimitCycle", "limit_cycle", "plot_limit_cycle", "EnergyTrace", "energy_trace", "plot_energy"]
 
 
 @dataclass
@@ -74,7 +56,7 @@ def limit_cycle(params: WalkerParams, config: SimConfig, state: WalkerState | No
     ValueError if the walker falls before the strides are done.
     """
     stance = pair.other()
-    w = Walker(params, config, state, stance=stance)
+    w = Walker(params, config, default_state(params, config) if state is None else state, stance=stance)
     events = w.run_steps(2 * strides, t_max=1e3)
     if w.fallen:
         raise ValueError(f"limit cycle: the walker fell at t = {w.time:.4f} s before {strides} stride(s)")
@@ -154,7 +136,7 @@ def energy_trace(params: WalkerParams, config: SimConfig, state: WalkerState | N
         raise ValueError(f"datum: expected 'initial' or 'stance', got {datum!r}")
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    w = Walker(params, config, state)
+    w = Walker(params, config, default_state(params, config) if state is None else state)
     events = w.advance(duration)
     s = w.sample(np.linspace(0.0, w.time, int(round(w.time * rate_hz)) + 1))
     pe = s.potential if datum == "initial" else energies(s.q, s.dq, params)[1]

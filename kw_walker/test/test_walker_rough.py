@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kw_sim_node.walker.analysis import fixed_point
-from kw_sim_node.walker.cli import main
-from kw_sim_node.walker.model import RandomTerrain, SimConfig, StepMapper, Walker, WalkerState, state_from_reduced
-from kw_sim_node.walker.params import PRESETS
-from kw_sim_node.walker.terrain_mc import rough_terrain, steps_before_fall, trial_seed
+from kw_walker.analysis import fixed_point
+from kw_walker.cli import main
+from kw_walker.model import RandomTerrain, SimConfig, StepMapper, Walker, WalkerState, state_from_reduced
+from kw_walker.params import PRESETS
+from kw_walker.terrain_mc import rough_terrain, steps_before_fall, trial_seed
 
 P = PRESETS["default"]
 CFG = SimConfig()
@@ -84,7 +84,7 @@ def test_ctrl_c_during_a_pooled_run_exits_130_with_the_reason_and_no_traceback(t
 
     import psutil
 
-    cmd = [sys.executable, "-m", "kw_sim_node.walker.cli", "rough-terrain", "--trials", "100000", "--workers", "2",
+    cmd = [sys.executable, "-m", "kw_walker.cli", "rough-terrain", "--trials", "100000", "--workers", "2",
            "--png", str(tmp_path / "rough.png")]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True)
     try:

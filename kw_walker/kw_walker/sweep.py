@@ -33,7 +33,7 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 # Imported once by the fork server, so every pool worker starts with the kernels loaded.
-_PRELOAD = ["kw_sim_node.walker._pool_preload"]
+_PRELOAD = ["kw_walker._pool_preload"]
 
 
 class SweepError(RuntimeError):

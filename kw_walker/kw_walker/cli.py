@@ -163,10 +163,11 @@ def _configure_simulate(p: argparse.ArgumentParser) -> None:
 
 @subcommand("simulate", "simulate from the fixed point or a given state", _configure_simulate)
 def _run_simulate(args: argparse.Namespace) -> int:
+    from .analysis import default_state
     from .model import EventType, Walker, WalkerState
 
     params, config = model_from_args(args)
-    state = None if args.state is None else WalkerState.from_mapping(args.state)
+    state = default_state(params, config) if args.state is None else WalkerState.from_mapping(args.state)
     walker = Walker(params, config, state)
     if args.rate <= 0:
         raise ValueError("--rate must be > 0")
@@ -353,8 +354,8 @@ def _configure_plot(p: argparse.ArgumentParser) -> None:
 
 @subcommand("plot", "figures: limit-cycle, energy, or a saved basin", _configure_plot)
 def _run_plot(args: argparse.Namespace) -> int:
-    from ..joints import LegPair
     from .model import WalkerState
+    from .pairs import LegPair
 
     out_png = args.out or Path(f"{args.kind}.png")
     if args.kind == "basin":

@@ -4,11 +4,11 @@ import operator
 import numpy as np
 import pytest
 
-from kw_sim_node.walker.basin import compute_basin
-from kw_sim_node.walker.model import SimConfig
-from kw_sim_node.walker.params import PRESETS
-from kw_sim_node.walker.sweep import SweepError, run_tasks
-from kw_sim_node.walker.terrain_mc import rough_terrain
+from kw_walker.basin import compute_basin
+from kw_walker.model import SimConfig
+from kw_walker.params import PRESETS
+from kw_walker.sweep import SweepError, run_tasks
+from kw_walker.terrain_mc import rough_terrain
 
 P = PRESETS["default"]
 GRID = dict(dq1=(-1.5, -0.7), dq2=(-1.0, 2.0), n=(6, 7), max_steps=25, chunk=5)

@@ -13,11 +13,12 @@ from functools import lru_cache
 import numpy as np
 
 from . import core as C
-from .model import SimConfig, StepMapper, WalkerState, reduced_from_state, state_from_reduced
+from .model import SimConfig, StepMapper, Terrain, Walker, WalkerState, points, reduced_from_state, state_from_reduced
+from .pairs import LegPair
 from .params import WalkerParams
 
 __all__ = ["PRINTED_FIXED_POINT", "FixedPoint", "fixed_point", "return_map_jacobian", "lsq_eigenvalues",
-           "default_state", "step_energy_balance", "LsqResult"]
+           "default_state", "walker_at_fixed_point", "step_energy_balance", "LsqResult"]
 
 PRINTED_FIXED_POINT: tuple[float, float, float, float] = (0.1877, -0.2884, -1.1014, -0.0399)
 """Thesis Sec. 3.3: (q1, q2 = q3, dq1, dq2 = dq3) just after heel strike."""
@@ -142,6 +143,12 @@ def default_state(params: WalkerParams, config: SimConfig) -> WalkerState:
     return WalkerState(tuple(y[:3]), tuple(y[3:]))
 
 
+def walker_at_fixed_point(params: WalkerParams, config: SimConfig, *, stance: LegPair = LegPair.INNER,
+                          terrain: Terrain | None = None) -> Walker:
+    """A :class:`Walker` put at :func:`default_state` of its configuration (solved once, then cached)."""
+    return Walker(params, config, default_state(params, config), stance=stance, terrain=terrain)
+
+
 @dataclass(frozen=True)
 class LsqResult:
     """The thesis's least-squares estimate of the return map."""
@@ -206,10 +213,7 @@ def step_energy_balance(params: WalkerParams, config: SimConfig, x: np.ndarray) 
         raise StepFailed(f"step_energy_balance: the walker fell ({res.fall_reason.value})")
     losses = {int(r[C.E_TYPE]): float(r[C.E_LOSS]) for r in res.events}
     heel = [r for r in res.events if int(r[C.E_TYPE]) == C.EV_HEEL_STRIKE][0]
-    from .dynamics import point_kinematics
-
-    r, _J = point_kinematics(np.ascontiguousarray(heel[C.E_YM:C.E_YM + 3]), params.as_array())
-    drop = -float(r[6, 1])
+    drop = -float(points(heel[C.E_YM:C.E_YM + 3], params)["swing_foot"][0, 1])
     gain = params.total_mass * params.g * drop
     total = losses.get(C.EV_KNEE_STRIKE, 0.0) + losses.get(C.EV_HEEL_STRIKE, 0.0)
     return {"knee_strike_loss": losses.get(C.EV_KNEE_STRIKE, 0.0), "heel_strike_loss": losses.get(C.EV_HEEL_STRIKE, 0.0),

@@ -9,7 +9,7 @@ walker moves towards +x):
 
 The robot has two leg pairs, the inner pair (the two inner legs, one link in the model) and
 the outer pair. Which pair stands changes at every heel strike. The robot's joints, as
-published on ``/joint_states`` (sensor_msgs/JointState) and written in the URDF, are:
+published on ``joint_states`` (sensor_msgs/JointState) and written in the URDF, are:
 
 - ``inner_hip``, ``outer_hip``: the thigh's angle from the vertical hip frame (the hip frame
   keeps gravity's vertical, it has no torso to follow), rad, positive when the knee is
@@ -19,7 +19,9 @@ published on ``/joint_states`` (sensor_msgs/JointState) and written in the URDF,
   knee cap keeps it at or above 0.
 
 A stance leg is straight, so its knee is 0 and its hip is q1. Velocities follow the same
-maps. Nothing here depends on ROS, so the simulator, the motion capture and the tests share it.
+maps. Nothing here depends on ROS, so the simulator, the motion capture, the controller and the
+tests share it. The model library keeps the same pair convention as ``kw_walker.LegPair`` (it
+installs without this package); the maps take either, by value.
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ class LegPair(IntEnum):
 
     def other(self) -> "LegPair":
         """Return the other pair (the one that swings when this one stands)."""
-        return LegPair.OUTER if self is LegPair.INNER else LegPair.INNER
+        return LegPair(1 - self)
 
 
 def _pair_joints(thigh: float, shank: float) -> tuple[float, float]:
@@ -46,16 +48,17 @@ def _pair_joints(thigh: float, shank: float) -> tuple[float, float]:
     return thigh, thigh - shank
 
 
-def joint_positions(q: Sequence[float], stance: LegPair) -> list[float]:
-    """Joint positions in ``JOINT_NAMES`` order from the model angles (q1, q2, q3), rad."""
+def joint_positions(q: Sequence[float], stance: int) -> list[float]:
+    """Joint positions in ``JOINT_NAMES`` order from the model angles (q1, q2, q3), rad, with the
+    pair ``stance`` (a :class:`LegPair`, or the model's, or the value of either) standing."""
     q1, q2, q3 = q
     stance_joints = _pair_joints(q1, q1)
     swing_joints = _pair_joints(q2, q3)
-    inner, outer = (stance_joints, swing_joints) if stance is LegPair.INNER else (swing_joints, stance_joints)
+    inner, outer = (stance_joints, swing_joints) if stance == LegPair.INNER else (swing_joints, stance_joints)
     return [inner[0], inner[1], outer[0], outer[1]]
 
 
-def joint_velocities(dq: Sequence[float], stance: LegPair) -> list[float]:
+def joint_velocities(dq: Sequence[float], stance: int) -> list[float]:
     """Joint velocities in ``JOINT_NAMES`` order from the model rates (dq1, dq2, dq3), rad/s.
 
     The maps are linear, so the rates map exactly as the angles do.

@@ -30,7 +30,7 @@ import numpy as np
 
 from .model import RandomTerrain, SimConfig, StepMapper, state_from_reduced
 from .params import WalkerParams
-from .plots import pyplot, save_figure
+from .figures import pyplot, save_figure
 from .sweep import run_tasks
 
 __all__ = ["trial_seed", "steps_before_fall", "RoughnessStats", "RoughTerrainResult", "rough_terrain",

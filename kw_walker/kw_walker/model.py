@@ -14,7 +14,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..joints import LegPair
+from .pairs import LegPair
 from . import core as C
 from . import dynamics as D
 from .params import MODELS, WalkerParams, validate
@@ -22,7 +22,8 @@ from .params import MODELS, WalkerParams, validate
 __all__ = [
     "SimConfig", "Phase", "EventType", "FallReason", "Event", "Samples", "WalkerState", "Walker",
     "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "state_from_reduced", "reduced_from_state",
-    "energies",
+    "energies", "POINT_NAMES", "points", "accelerations", "StepMapper", "StepResult", "INTEGRATORS",
+    "SCUFF_POLICIES", "KNEE_MODES",
 ]
 
 INTEGRATORS = ("accurate", "thesis")
@@ -299,6 +300,31 @@ def energies(q: np.ndarray, dq: np.ndarray, params: WalkerParams, foot_y: np.nda
     return ke, pe
 
 
+POINT_NAMES: tuple[str, ...] = ("stance_shank_mass", "stance_thigh_mass", "hip", "swing_thigh_mass",
+                                 "swing_shank_mass", "swing_knee", "swing_foot")
+"""The walker's named points (thesis Fig. 3-1), in the order of the rows of ``dynamics.point_kinematics``."""
+
+
+def points(q: np.ndarray, params: WalkerParams) -> dict[str, np.ndarray]:
+    """Positions (N, 2) of the named points (:data:`POINT_NAMES`) for angles q (N, 3), m, relative
+    to the stance foot, x forward and y up (the true vertical)."""
+    p = params.as_array()
+    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    r = np.array([D.point_kinematics(np.ascontiguousarray(qi), p)[0] for qi in q]).reshape(-1, len(POINT_NAMES), 2)
+    return {name: r[:, i] for i, name in enumerate(POINT_NAMES)}
+
+
+def accelerations(q: np.ndarray, dq: np.ndarray, unlocked: np.ndarray, params: WalkerParams) -> np.ndarray:
+    """Accelerations ddq (N, 3) of states q, dq (N, 3) from the equations of motion of each state's
+    phase: three links (knee free) where ``unlocked`` (N,) is true, else two (knee locked)."""
+    k = D.constants(params.as_array())
+    y = np.ascontiguousarray(np.hstack([np.atleast_2d(q), np.atleast_2d(dq)]), dtype=np.float64)
+    out = np.empty((y.shape[0], 3))
+    for i, (yi, free) in enumerate(zip(y, np.broadcast_to(unlocked, (y.shape[0],)))):
+        (D.accel_unlocked if free else D.accel_locked)(yi, k, out[i])
+    return out
+
+
 # ----------------------------------------------------------------------------- the live walker
 
 _SEG_CAP = 2048
@@ -316,11 +342,15 @@ class Walker:
     of the span just advanced. In ``clutch`` knee mode, :meth:`set_clutch` sets each pair's clutch.
     """
 
-    def __init__(self, params: WalkerParams | None = None, config: SimConfig | None = None,
-                 state: WalkerState | None = None, *, stance: LegPair = LegPair.INNER,
-                 terrain: Terrain | None = None) -> None:
-        self.config = config or SimConfig()
-        self.params = validate(params or WalkerParams(), model=self.config.model)
+    def __init__(self, params: WalkerParams, config: SimConfig, state: WalkerState | Mapping[str, float], *,
+                 stance: LegPair = LegPair.INNER, terrain: Terrain | None = None) -> None:
+        """A walker of ``params`` simulated as ``config`` says, put in ``state`` with ``stance`` standing.
+
+        The state is always given: :func:`kw_walker.analysis.walker_at_fixed_point` builds a
+        walker at the fixed point of its configuration (a Newton solve, so never implicit).
+        """
+        self.config = config
+        self.params = validate(params, model=self.config.model)
         self.terrain = terrain or FlatTerrain()
         self._p = self.params.as_array()
         self._k = D.constants(self._p)
@@ -329,11 +359,7 @@ class Walker:
         self._segs_buf = np.empty((_SEG_CAP, C.N_SEG))
         self._evs_buf = np.empty((_EV_CAP, C.N_EV))
         self._span: np.ndarray = np.empty((0, C.N_SEG))
-        self._first_pair = stance
-        if state is None:
-            from .analysis import default_state  # the fixed point for this configuration
-
-            state = default_state(self.params, self.config)
+        self._first_pair = LegPair(stance)
         self.reset(state, stance=stance)
 
     # -- state -----------------------------------------------------------------------------
@@ -445,7 +471,7 @@ class Walker:
         Releasing the stance pair's clutch makes the stance knee buckle (a fall at the next
         advance); releasing the swing pair's clutch while its knee is locked frees the knee at the cap.
         """
-        core_id = 0 if pair is self._pair0 else 1
+        core_id = 0 if LegPair(pair) is self._pair0 else 1
         self._clutch[core_id] = bool(engaged)
         if self.config.knee_mode != "clutch" or self.fallen:
             return

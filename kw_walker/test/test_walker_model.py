@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from kw_sim_node.joints import LegPair
-from kw_sim_node.walker import core as C
-from kw_sim_node.walker import dynamics as D
-from kw_sim_node.walker.analysis import (PRINTED_FIXED_POINT, fixed_point, lsq_eigenvalues, printed_reduced,
-                                         step_energy_balance)
-from kw_sim_node.walker.derivation import derive, numeric
-from kw_sim_node.walker.model import (EventType, FallReason, Phase, RandomTerrain, SimConfig, StepMapper, Walker,
-                                      WalkerState, state_from_reduced)
-from kw_sim_node.walker.params import PRESETS
+from kw_walker import core as C
+from kw_walker import dynamics as D
+from kw_walker.analysis import (PRINTED_FIXED_POINT, fixed_point, lsq_eigenvalues, printed_reduced,
+                                step_energy_balance, walker_at_fixed_point)
+from kw_walker.derivation import derive, numeric
+from kw_walker.model import (POINT_NAMES, EventType, FallReason, Phase, RandomTerrain, SimConfig, StepMapper,
+                             Walker, WalkerState, points, state_from_reduced)
+from kw_walker.pairs import LegPair
+from kw_walker.params import PRESETS
 
 THESIS = SimConfig(integrator="thesis")
 ACCURATE = SimConfig()
@@ -201,7 +201,7 @@ def test_rough_terrain_is_seeded():
     t = RandomTerrain(sigma=0.005, seed=3)
     np.testing.assert_array_equal(t.heights(5, 4), RandomTerrain(0.005, 3).heights(5, 4))
     np.testing.assert_array_equal(t.heights(5, 4)[1:], t.heights(6, 3))
-    w = Walker(PRESETS["default"], ACCURATE, terrain=RandomTerrain(sigma=0.002, seed=1))
+    w = walker_at_fixed_point(PRESETS["default"], ACCURATE, terrain=RandomTerrain(sigma=0.002, seed=1))
     ev = w.run_steps(5, t_max=20.0)
     heel = [e for e in ev if e.type is EventType.HEEL_STRIKE]
     h = t.__class__(0.002, 1).heights(1, len(heel))
@@ -227,3 +227,28 @@ def test_lsq_estimate_thesis(fp_thesis):
     r = lsq_eigenvalues(PRESETS["thesis"], THESIS, fp_thesis, runs=5)
     assert r.converged == 5
     np.testing.assert_allclose(np.sort_complex(r.eig_step), np.sort_complex(fp_thesis.eig_step), atol=0.05)
+
+
+def test_a_walker_needs_a_state(fp_accurate):
+    """No state, no walker (a Newton solve is never implicit); walker_at_fixed_point is the explicit way."""
+    with pytest.raises(TypeError):
+        Walker(PRESETS["default"], ACCURATE)  # type: ignore[call-arg]
+    w = walker_at_fixed_point(PRESETS["default"], ACCURATE, stance=LegPair.OUTER)
+    np.testing.assert_allclose(np.r_[w.q, w.dq], np.r_[fp_accurate.state.q, fp_accurate.state.dq], atol=1e-9)
+    assert w.stance is LegPair.OUTER and w.time == 0.0 and w.step == 0
+
+
+def test_named_points_are_the_derivation_s_positions():
+    """points() against the symbolic derivation's positions, at random states."""
+    d = derive()
+    rows = {"stance_shank_mass": "st_s", "stance_thigh_mass": "st_t", "hip": "hip", "swing_thigh_mass": "sw_t",
+            "swing_shank_mass": "sw_s", "swing_knee": "knee", "swing_foot": "foot"}
+    assert set(rows) == set(POINT_NAMES)
+    P = PRESETS["default"]
+    q = np.random.default_rng(7).uniform(-1.0, 1.0, (5, 3))
+    got = points(q, P)
+    for name, symbolic in rows.items():
+        f = numeric(d.positions[symbolic])
+        want = np.array([np.ravel(f(qi, np.zeros(3), P.as_array())) for qi in q])
+        np.testing.assert_allclose(got[name], want, atol=1e-14, err_msg=name)
+

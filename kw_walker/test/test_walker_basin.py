@@ -9,12 +9,12 @@ import time
 import numpy as np
 import pytest
 
-from kw_sim_node.walker.analysis import fixed_point
-from kw_sim_node.walker.basin import CONVERGED, FELL, WALKED, BasinResult, compute_basin, walk_outcome
-from kw_sim_node.walker.cli import main
-from kw_sim_node.walker.model import (FallReason, SimConfig, StepMapper, Walker, WalkerState, reduced_from_state,
-                                      state_from_reduced)
-from kw_sim_node.walker.params import PRESETS
+from kw_walker.analysis import fixed_point
+from kw_walker.basin import CONVERGED, FELL, WALKED, BasinResult, compute_basin, walk_outcome
+from kw_walker.cli import main
+from kw_walker.model import (FallReason, SimConfig, StepMapper, Walker, WalkerState, reduced_from_state,
+                             state_from_reduced)
+from kw_walker.params import PRESETS
 
 P = PRESETS["default"]
 CFG = SimConfig()
@@ -157,7 +157,7 @@ def test_sigint_saves_the_partial_data(tmp_path):
     """A real Ctrl-C (SIGINT to the whole process group) during a pooled run: exit 130, the data
     saved so far are consistent and the message says how to continue."""
     npz = tmp_path / "big.npz"
-    cmd = [sys.executable, "-m", "kw_sim_node.walker.cli", "basin", "--grid", "300", "300", "--workers", "2",
+    cmd = [sys.executable, "-m", "kw_walker.cli", "basin", "--grid", "300", "300", "--workers", "2",
            "--no-progress", "--out", str(npz), "--png", str(tmp_path / "big.png")]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True)
     try:

@@ -4,11 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from kw_sim_node.walker.analysis import fixed_point
-from kw_sim_node.walker.cli import main
-from kw_sim_node.walker.model import SimConfig
-from kw_sim_node.walker.params import PRESETS
-from kw_sim_node.walker.plots import energy_trace, limit_cycle
+from kw_walker.analysis import fixed_point
+from kw_walker.cli import main
+from kw_walker.model import SimConfig
+from kw_walker.params import PRESETS
+from kw_walker.plots import energy_trace, limit_cycle
 
 P = PRESETS["default"]
 CFG = SimConfig()

@@ -1,0 +1,13 @@
+"""What crosses the stack's process boundaries, in one place.
+
+- :mod:`kw_contract.topics`: topic and service names (relative, so namespaces and remapping work),
+  each topic's QoS, and :func:`~kw_contract.topics.resolve` for clients outside a namespace;
+- :mod:`kw_contract.qos`: the rclpy ``QoSProfile`` of a topic;
+- :mod:`kw_contract.codes`: state codes that mirror the kw_msgs constants;
+- :mod:`kw_contract.joints`: joint names, leg pairs, the model angles -> joints maps;
+- :mod:`kw_contract.node_support`: what every node shares (declared parameters, the inbox onto
+  the executor thread, ``spin_node``).
+
+``topics``, ``codes`` and ``joints`` import nothing of ROS (the pure cores use them); ``qos`` and
+``node_support`` need rclpy. Nothing is imported here.
+"""

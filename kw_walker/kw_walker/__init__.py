@@ -1,0 +1,58 @@
+"""The kneed walker model (thesis Chapter 3), free of ROS: the public API of the library.
+
+Other packages use only the names below (``from kw_walker import Walker, fixed_point``); the
+modules behind them are the library's own business:
+
+- ``params``: :class:`WalkerParams` (Table 3.1), :data:`PRESETS`, :func:`preset`, :func:`load_params`;
+- ``model``: :class:`SimConfig`, :class:`Walker` (always given a state), :class:`WalkerState`,
+  events and phases, terrains, :class:`StepMapper`, :func:`energies`, the named points
+  (:data:`POINT_NAMES`, :func:`points`) and :func:`accelerations` from the equations of motion;
+- ``pairs``: :class:`LegPair`;
+- ``analysis``: :data:`PRINTED_FIXED_POINT` (the thesis's), :func:`fixed_point` (the accurate
+  one, with its eigenvalues), :func:`default_state` and :func:`walker_at_fixed_point`;
+- ``regressor``: the estimator's linear regressor (:func:`regressor_matrix`,
+  :func:`base_parameters`, ...); ``derivation``: :func:`derive`, the symbolic source of truth;
+- ``figures``: :func:`pyplot` (matplotlib on Agg) and :func:`save_figure`.
+
+Inside the library: ``dynamics`` and ``core`` (compiled kernels, the hybrid integrator),
+``sweep`` (local pool or Dask), ``basin``, ``terrain_mc``, ``plots``, ``cli`` (``kw_walker``).
+
+Nothing is imported until a name is asked for (PEP 562): ``import kw_walker`` stays as cheap as
+importing an empty package, and a name costs only its own module (the compiled model loads with
+``model``; ``figures`` loads matplotlib alone).
+"""
+from __future__ import annotations
+
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(("WalkerParams", "PRESETS", "MODELS", "ParameterError", "preset", "load_params"), "params"),
+    **dict.fromkeys(("SimConfig", "Walker", "WalkerState", "Phase", "EventType", "FallReason", "Event", "Samples",
+                     "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "StepMapper", "StepResult",
+                     "INTEGRATORS", "SCUFF_POLICIES", "KNEE_MODES", "energies", "POINT_NAMES", "points",
+                     "accelerations", "state_from_reduced", "reduced_from_state"), "model"),
+    "LegPair": "pairs",
+    **dict.fromkeys(("PRINTED_FIXED_POINT", "FixedPoint", "fixed_point", "default_state", "walker_at_fixed_point",
+                     "step_energy_balance", "lsq_eigenvalues"), "analysis"),
+    **dict.fromkeys(("PARAMETER_NAMES", "regressor_matrix", "base_parameters", "reduced_regressor",
+                     "reduced_parameters"), "regressor"),
+    **dict.fromkeys(("derive", "numeric"), "derivation"),
+    **dict.fromkeys(("pyplot", "save_figure"), "figures"),
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> object:
+    """The public name ``name``, imported from its module on first use."""
+    from importlib import import_module  # here, not above: the package's own import stays empty
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'kw_walker' has no attribute {name!r}")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value  # the next lookup is a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    """The public names, for completion and ``help``."""
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,0 +1,32 @@
+"""Build script of kw_walker: a plain Python package (``pip install ./kw_walker``, no ROS needed)
+that is also an ament_python package, so that colcon builds it in a workspace."""
+from setuptools import find_packages, setup
+
+PACKAGE = "kw_walker"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    python_requires=">=3.10",
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    # What the library imports (numba compiles the integrator; sympy derives the equations; yaml
+    # reads parameter files; tqdm draws the sweeps' progress); dask's distributed only for
+    # sweeps on a cluster (--scheduler).
+    install_requires=["numpy", "scipy", "sympy", "numba", "matplotlib", "pyyaml", "tqdm"],
+    extras_require={"dask": ["distributed"]},
+    zip_safe=False,  # numba writes its cache of compiled kernels next to the modules
+    maintainer="Kneed walker maintainers",
+    maintainer_email="maintainers@kneed-walker.invalid",
+    description="The kneed passive dynamic walker model (thesis Chapter 3): derivation, hybrid simulation, "
+                "fixed point, basin of attraction, rough terrain, the estimator's regressor; the kw_walker CLI.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "kw_walker = kw_walker.cli:main",
+        ],
+    },
+)
