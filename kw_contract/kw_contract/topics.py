@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 __all__ = [
     "Topic", "JOINT_STATES", "WALKER_STATE", "WALKER_EVENTS", "CLOCK", "ROBOT_DESCRIPTION", "BOARD_SWITCHES",
-    "BOARD_CLUTCH_STATE", "CONTROLLER_STATE", "CONTROLLER_CLUTCH_COMMAND", "DIAGNOSTICS", "MOCAP_PLANAR",
-    "MOCAP_JOINT_STATES", "TOPICS", "WALKER_RESET", "WALKER_SET_STATE", "WALKER_PAUSE", "WALKER_RESUME",
-    "WALKER_STEP", "CONTROLLER_ARM", "CONTROLLER_DISARM", "CONTROLLER_RESET", "EMULATOR_STALL", "EMULATOR_RESET",
-    "MOCAP_ESTIMATE", "SERVICES", "resolve",
+    "BOARD_CLUTCH_STATE", "CONTROLLER_STATE", "CONTROLLER_CLUTCH_COMMAND", "DIAGNOSTICS", "MOCAP_REPLAY_STATUS",
+    "MOCAP_PLANAR", "MOCAP_JOINT_STATES", "TOPICS", "WALKER_RESET", "WALKER_SET_STATE", "WALKER_PAUSE",
+    "WALKER_RESUME", "WALKER_STEP", "CONTROLLER_ARM", "CONTROLLER_DISARM", "CONTROLLER_RESET", "EMULATOR_STALL",
+    "EMULATOR_RESET", "MOCAP_ESTIMATE", "SERVICES", "resolve",
 ]
 
 
@@ -61,6 +61,8 @@ CONTROLLER_CLUTCH_COMMAND = Topic("controller/clutch_command", 100)
 """kw_msgs/ClutchCommand from kw_controller_node: every command written to the board."""
 DIAGNOSTICS = Topic("/diagnostics", 10)
 """diagnostic_msgs/DiagnosticArray from kw_controller_node and kw_mocap_node (absolute: see above)."""
+MOCAP_REPLAY_STATUS = "kw_mocap_node: replay"
+"""The name of kw_mocap_node's status on ``/diagnostics`` at the end of each pass (kw_bringup reads it)."""
 MOCAP_PLANAR = Topic("mocap/planar", 1000)
 """kw_msgs/PlanarKinematics from kw_mocap_node: every frame of a replay, once."""
 MOCAP_JOINT_STATES = Topic("mocap/joint_states", 1000)

@@ -47,8 +47,6 @@ from kw_mocap_node.vicon import ViconFormatError
 
 NODE_NAME = "kw_mocap_node"
 FRAME_ID = "mocap_sagittal"
-REPLAY_STATUS = f"{NODE_NAME}: replay"
-"""Name of the ``/diagnostics`` status published at the end of each pass, or when a file fails."""
 ACK_WAIT_S = 10.0
 """With ``exit_when_done``, how long the node waits for its subscribers to acknowledge the last frames."""
 LOAD_ERRORS = (ViconFormatError, SkeletonMapError, ValueError, OSError, KeyError)
@@ -208,8 +206,8 @@ class MocapNode(Node):
                 self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged within {ACK_WAIT_S:g} s")
 
     def _publish_status(self, level: bytes, message: str, values: dict[str, str]) -> None:
-        status = DiagnosticStatus(level=level, name=REPLAY_STATUS, message=message, hardware_id=FRAME_ID,
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        status = DiagnosticStatus(level=level, name=topics.MOCAP_REPLAY_STATUS, message=message,
+                                  hardware_id=FRAME_ID, values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._pub_diagnostics.publish(array)

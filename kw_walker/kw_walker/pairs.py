@@ -4,7 +4,7 @@ The model's stance leg and swing leg are, on the robot, the inner pair (the two 
 link in the model) and the outer pair, and they change roles at every heel strike. The values
 are those of the kw_msgs ``LEG_PAIR_*`` constants; ``kw_contract.joints.LegPair`` is the same
 convention for the packages that must not install the model (the controller): a test of the
-stack (``tests/test_contract.py``) checks that the two agree, member by member. The model keeps
+stack (``tests/test_packages.py``) checks that the two agree, member by member. The model keeps
 its own so that it installs with pip alone, with no ROS package.
 """
 from __future__ import annotations

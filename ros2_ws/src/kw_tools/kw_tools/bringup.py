@@ -196,7 +196,6 @@ class Monitor:
         from kw_msgs.msg import ControllerState, GaitEvent, PlanarKinematics
 
         from kw_contract.qos import qos
-        from kw_mocap_node.mocap_node import REPLAY_STATUS
         from rclpy.signals import SignalHandlerOptions
 
         self.rclpy = rclpy
@@ -213,7 +212,6 @@ class Monitor:
                                       qos(topics.CONTROLLER_STATE))
         self.replay_frames: list[int] = []        # frame_index of each mocap/planar message received
         self.replay_status: dict[str, str] = {}   # the last replay status on /diagnostics, its values
-        self.replay_status_name = REPLAY_STATUS
         if replay:
             self.node.create_subscription(PlanarKinematics, topics.MOCAP_PLANAR.name, self._on_planar,
                                           qos(topics.MOCAP_PLANAR))
@@ -225,7 +223,7 @@ class Monitor:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.name == self.replay_status_name:
+            if status.name == topics.MOCAP_REPLAY_STATUS:
                 self.replay_status = {"message": status.message, **{kv.key: kv.value for kv in status.values}}
 
     def _on_event(self, msg) -> None:
