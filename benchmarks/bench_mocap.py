@@ -19,8 +19,7 @@ from kw_mocap_node.planar import default_skeleton_map, project
 from kw_mocap_node.synthetic import corrupt, simulate_walk, walk_markers, write_markers, write_synthetic_csv
 from kw_mocap_node.trial import load_trial
 from kw_mocap_node.vicon import read_vicon_csv
-from kw_walker.params import WalkerParams
-from kw_walker.regressor import base_parameters
+from kw_walker import WalkerParams, base_parameters
 
 
 def throughput(folder: Path, frames: int, extra_markers: int) -> None:
