@@ -3,7 +3,9 @@ executor thread, and the ``main()`` loop.
 
 * :class:`Param` describes one parameter (default, description, range, choices, read-only);
   :func:`declare_all` declares a table of them with ``ParameterDescriptor`` s and
-  :func:`check_choices` gives the reason a string value is refused.
+  :func:`check_choices` gives the reason a string value is refused;
+  :func:`add_parameter_callbacks` registers the one way a node takes a parameter change:
+  checked in the on-set callback, applied in the post-set callback (as ros2/demos do).
 * :class:`Inbox`: the board adapters and the emulated board call back on their own threads; an
   inbox takes such items on any thread (a queue) and wakes the executor with a guard condition,
   whose callback hands them, in order, to a handler on the executor thread. Only the queue and
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Generic, Optional, Sequence, TypeVar
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -71,6 +73,30 @@ def check_choices(params: Sequence[Param], parameter: Parameter) -> Optional[str
     if spec is None or not spec.choices or parameter.value in spec.choices:
         return None
     return f"parameter {parameter.name}: expected one of {', '.join(spec.choices)}, got {parameter.value!r}"
+
+
+def add_parameter_callbacks(node: Node, params: Sequence[Param],
+                            check: Callable[[Sequence[Parameter]], Optional[str]],
+                            apply: Callable[[Sequence[Parameter]], None]) -> None:
+    """Register the node's parameter callbacks: validate in on-set, apply in post-set.
+
+    The on-set callback only checks: each parameter of the change against its choices in
+    ``params`` (:func:`check_choices`), then ``check`` with the whole change (so that a value may
+    be judged with the others of the same call); the first reason refuses the change, which
+    leaves every old value in place, is logged as a warning (``refused: <reason>``) and returned
+    in the ``SetParametersResult``. The post-set callback calls ``apply`` with the parameters
+    once their new values are in place. rclpy calls both on declaration too: registered before
+    :func:`declare_all`, start-up values pass the same checks and are applied the same way.
+    """
+    def on_set(parameters: list[Parameter]) -> SetParametersResult:
+        reason = next(filter(None, (check_choices(params, p) for p in parameters)), None) or check(parameters)
+        if reason:
+            node.get_logger().warning(f"refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(apply)
 
 
 class UnknownParameterError(ValueError):

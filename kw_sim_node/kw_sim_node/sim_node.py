@@ -10,16 +10,12 @@ docs/model.md.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import Optional, Sequence
 
-import numpy as np
-from builtin_interfaces.msg import Time
 from kw_msgs.msg import ClutchState, GaitEvent, SwitchEvent, WalkerState as WalkerStateMsg
 from kw_msgs.srv import SetWalkerState, StepWalker
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,9 +26,10 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from kw_contract import topics as T
-from kw_contract.joints import JOINT_NAMES, joint_positions, joint_velocities
-from kw_contract.node_support import Param, check_choices, declare_all, spin_node
+from kw_contract.node_support import Param, add_parameter_callbacks, declare_all, spin_node
 from kw_contract.qos import qos
+from kw_sim_node import messages
+from kw_sim_node.pacing import FAST_CHUNK, MAX_CATCH_UP_CLUTCH, PublishGrid, RealTimeClock, catch_up_limit, timeline
 from kw_sim_node.urdf import walker_urdf
 from kw_walker import (
     INTEGRATORS, KNEE_MODES, MODELS, SCUFF_POLICIES, Event, EventType, FlatTerrain, LegPair, Phase, ProfileTerrain,
@@ -43,30 +40,10 @@ NODE_NAME = "kw_sim_node"
 MODEL_PARAMETERS = ("a1", "b1", "a2", "b2", "mH", "mt", "ms", "g", "slope")
 TERRAINS = ("flat", "random", "file")
 PAIRS = ("inner", "outer")
-FRAME_ID = "slope"
-# In as-fast-as-possible mode, simulation time advanced per timer callback (s): long enough to
-# amortise the callback, short enough that services stay responsive.
-FAST_CHUNK = 0.05
-# After a stall of the machine, the node catches up at most this much simulation time per
-# callback (s), so that one stall does not turn into one huge burst; the rest of the lag is dropped.
-MAX_CATCH_UP = 0.25
 # In clutch mode the robot, set down on its stance foot, is held this long at most (wall s) for the
 # board to answer the landing: an armed controller releases the swing pair within milliseconds, so
 # the first swing starts free, as the model's does; a disarmed one never answers.
 SET_DOWN_HOLD = 0.5
-# With clutch knees the loop through the board must stay closed: the walker never runs more than
-# this far (s of simulation time) past the last moment a clutch command could have arrived, even
-# if the machine stalled (the walk then runs slower than real time for a moment; measured: the
-# walk survives about 50 ms of clutch delay).
-MAX_CATCH_UP_CLUTCH = 0.005
-
-_PHASE_CODES = {Phase.UNLOCKED: WalkerStateMsg.PHASE_UNLOCKED, Phase.CAPPED: WalkerStateMsg.PHASE_UNLOCKED,
-                Phase.LOCKED: WalkerStateMsg.PHASE_LOCKED, Phase.FALLEN: WalkerStateMsg.PHASE_FALLEN}
-_EVENT_CODES = {EventType.KNEE_STRIKE: GaitEvent.KNEE_STRIKE, EventType.KNEE_CAP: GaitEvent.KNEE_STRIKE,
-                EventType.HEEL_STRIKE: GaitEvent.HEEL_STRIKE, EventType.FALL: GaitEvent.FALL,
-                EventType.SCUFF: GaitEvent.SCUFF}
-_KNEE_SWITCH = {LegPair.INNER: SwitchEvent.SWITCH_INNER_KNEE, LegPair.OUTER: SwitchEvent.SWITCH_OUTER_KNEE}
-_FOOT_SWITCH = {LegPair.INNER: SwitchEvent.SWITCH_INNER_FOOT, LegPair.OUTER: SwitchEvent.SWITCH_OUTER_FOOT}
 
 PARAMETERS = (
     Param("params_file", "", "YAML file with the model parameters (keys a1 b1 a2 b2 mH mt ms g slope); "
@@ -100,17 +77,6 @@ PARAMETERS = (
 )
 
 
-def stamp(t: float) -> Time:
-    """A builtin_interfaces/Time from a simulation time in s (nanosecond resolution)."""
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def board_time_us(t: float) -> int:
-    """The simulated board's clock at simulation time ``t``: microseconds since the start."""
-    return int(round(t * 1e6))
-
-
 @dataclass
 class _StepRequest:
     """A /walker/step request being walked: its goal step index, and its answer once done."""
@@ -118,19 +84,6 @@ class _StepRequest:
     goal: int
     # (success, message, step index, simulation time) when the request ends.
     done: Future
-
-
-@dataclass
-class _Clock:
-    """Simulation time against wall time: sim = sim_anchor + factor * (wall - wall_anchor)."""
-
-    sim_anchor: float = 0.0
-    wall_anchor: float = 0.0
-    paused: bool = False
-
-    def rebase(self, sim_now: float) -> None:
-        """Restart the correspondence at the current wall time."""
-        self.sim_anchor, self.wall_anchor = sim_now, time.monotonic()
 
 
 class SimNode(Node):
@@ -168,13 +121,13 @@ class SimNode(Node):
         # A coroutine callback holds its callback group until it returns: in the node's default
         # (mutually exclusive) group a waiting step request would stop the timer that walks it.
         self.create_service(StepWalker, T.WALKER_STEP, self._srv_step, callback_group=ReentrantCallbackGroup())
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        add_parameter_callbacks(self, PARAMETERS, self._check_parameters, self._apply_parameters)
 
         self.switch_sequence = 0
         self._clutch_known = False
         self._held_until: Optional[float] = None  # set down in clutch mode, held until then (monotonic s)
         # In clutch mode the robot is held until the board has said which clutches are engaged.
-        self.clock = _Clock(paused=self.config.knee_mode == "clutch")
+        self.clock = RealTimeClock(paused=self.config.knee_mode == "clutch")
         if self.clock.paused:
             self.get_logger().info("clutch knees: waiting for the first board/clutch_state before walking")
         self._restart_sampling()
@@ -217,34 +170,27 @@ class SimNode(Node):
             raise ValueError(f"parameter initial_state: expected 6 numbers (q1 q2 q3 dq1 dq2 dq3) or one, got {len(values)}")
         return WalkerState(tuple(values[:3]), tuple(values[3:]))
 
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Validate run-time changes; a refused change leaves the node as it was."""
+    def _check_parameters(self, parameters: Sequence[Parameter]) -> Optional[str]:
+        """The reason a run-time change is refused (the node then stays as it was), or None."""
         for parameter in parameters:
-            reason = check_choices(PARAMETERS, parameter)
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
             if parameter.name == "initial_state":
                 try:
                     self.walker.validate_state(self._initial_state(parameter.value))
                 except ValueError as error:
-                    return SetParametersResult(successful=False, reason=f"parameter initial_state: {error}")
-        for parameter in parameters:
-            if parameter.name in ("scuff", "knee_mode"):
-                self.config = replace(self.config, **{parameter.name: parameter.value})
-                self.walker.config = self.config
-            elif parameter.name in ("publish_rate", "real_time_factor"):
-                # Applied after this callback returns, when the new value is in place.
-                self.create_timer(0.0, self._retime_once)
-        return SetParametersResult(successful=True)
+                    return f"parameter initial_state: {error}"
+        return None
 
-    def _retime_once(self) -> None:
-        for timer in list(self.timers):
-            if timer is not self._timer and timer.timer_period_ns == 0:
-                self.destroy_timer(timer)
-        self._timer.cancel()
-        self.destroy_timer(self._timer)
-        self._restart_sampling()
-        self._timer = self.create_timer(self._tick_period(), self._tick)
+    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
+        """Apply a change once its values are in place: the walker's config, the pacing."""
+        names = {parameter.name for parameter in parameters}
+        for name in names & {"scuff", "knee_mode"}:
+            self.config = replace(self.config, **{name: self._value(name)})
+            self.walker.config = self.config
+        if names & {"publish_rate", "real_time_factor"}:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._restart_sampling()
+            self._timer = self.create_timer(self._tick_period(), self._tick)
 
     def _tick_period(self) -> float:
         rate = self._value("publish_rate")
@@ -253,9 +199,7 @@ class SimNode(Node):
     # -- the simulation loop -----------------------------------------------------------------------
     def _restart_sampling(self) -> None:
         """Publish from the walker's current time on, on a fresh grid and a fresh wall-clock anchor."""
-        rate = self._value("publish_rate")
-        self.sample_period = 1.0 / rate
-        self.next_sample = math.ceil(self.walker.time * rate - 1e-9)
+        self.grid = PublishGrid(self._value("publish_rate"), self.walker.time)
         self.clock.rebase(self.walker.time)
 
     def _tick(self) -> None:
@@ -266,16 +210,8 @@ class SimNode(Node):
             self._let_go(f"no answer to the set-down within {SET_DOWN_HOLD:g} s")
         if self.clock.paused:
             return
-        factor = self._value("real_time_factor")
         now = self.walker.time
-        if factor == 0:
-            target = now + FAST_CHUNK
-        else:
-            target = self.clock.sim_anchor + factor * (time.monotonic() - self.clock.wall_anchor)
-            limit = MAX_CATCH_UP_CLUTCH if self.config.knee_mode == "clutch" else MAX_CATCH_UP
-            if target - now > limit:
-                target = now + limit
-                self.clock.rebase(target)  # drop the lag rather than publish it in bursts forever
+        target = self.clock.target(now, self._value("real_time_factor"), catch_up_limit(self.config.knee_mode))
         if target > now:
             self._advance(target)
         self._maybe_auto_reset()
@@ -284,122 +220,29 @@ class SimNode(Node):
         """Advance to ``target`` (or by ``heel_strikes``), publishing samples and events in time order."""
         start = self.walker.time
         events = self.walker.advance(target) if heel_strikes < 0 else self.walker.run_steps(heel_strikes, target)
-        rate = self._value("publish_rate")
-        last = math.floor(self.walker.time * rate + 1e-9)
-        times = np.arange(self.next_sample, last + 1) / rate
-        times = times[times >= start - 1e-12]
-        self.next_sample = last + 1
-        samples = self._samples(times)
-        heels = [e for e in events if e.type is EventType.HEEL_STRIKE]
-        pending = iter(sorted(events, key=lambda e: e.time))
-        event = next(pending, None)
-        for k, t in enumerate(times):
-            while event is not None and event.time <= t:
-                self._publish_event(event)
-                event = next(pending, None)
-            # The stance foot at t: the one the next heel strike leaves, or the present one.
-            later = [e for e in heels if e.time > t]
-            foot = self._along_slope(later[0].stance_foot) if later else self.walker.stance_foot
-            self._publish_sample(t, samples, k, foot, self.walker.step - len(later))
-        while event is not None:
-            self._publish_event(event)
-            event = next(pending, None)
+        for item in timeline(self.walker, self.grid.take(start, self.walker.time), events):
+            if isinstance(item, Event):
+                self._publish_event(item)
+            else:
+                self.pub_joints.publish(messages.joint_state(item))
+                self.pub_state.publish(messages.walker_state(item))
+                if self._value("publish_clock"):
+                    self.pub_clock.publish(Clock(clock=messages.stamp(item.t)))
         if self.walker.fallen and self._fall_wall_time is None:
             self._fall_wall_time = time.monotonic()
         return events
 
-    def _along_slope(self, foot_xy: tuple[float, float]) -> float:
-        """Distance down the slope of a foot at world (x, y) (x forward, y up), m."""
-        s = self.params.slope
-        return foot_xy[0] * math.cos(s) - foot_xy[1] * math.sin(s)
-
-    def _samples(self, times: np.ndarray):
-        """q, dq, kinetic, potential, stance and phase per time: dense output, or the frozen fall."""
-        if times.size == 0:
-            return None
-        try:
-            s = self.walker.sample(times)
-            return s.q, s.dq, s.kinetic, s.potential, s.stance, s.phase
-        except ValueError:
-            if not self.walker.fallen:
-                raise
-            ke, pe = self.walker.energy()
-            n = times.size
-            return (np.tile(self.walker.q, (n, 1)), np.tile(self.walker.dq, (n, 1)), np.full(n, ke), np.full(n, pe),
-                    [self.walker.stance] * n, [Phase.FALLEN] * n)
-
-    def _publish_sample(self, t: float, samples, k: int, foot: float, step: int) -> None:
-        q, dq, kinetic, potential, stance, phase = samples
-        header_stamp = stamp(t)
-        joints = JointState()
-        joints.header.stamp = header_stamp
-        joints.name = list(JOINT_NAMES)
-        joints.position = joint_positions(q[k], stance[k])
-        joints.velocity = joint_velocities(dq[k], stance[k])
-        self.pub_joints.publish(joints)
-        msg = WalkerStateMsg()
-        msg.header.stamp = header_stamp
-        msg.header.frame_id = FRAME_ID
-        msg.phase = _PHASE_CODES[phase[k]]
-        msg.stance_pair = int(stance[k])
-        msg.q = q[k].tolist()
-        msg.dq = dq[k].tolist()
-        msg.kinetic_energy = float(kinetic[k])
-        msg.potential_energy = float(potential[k])
-        msg.total_energy = float(kinetic[k] + potential[k])
-        msg.step_index = step
-        msg.stance_foot_position = float(foot)
-        msg.stance_foot_height = float(self.walker.terrain.heights(step, 1)[0])
-        self.pub_state.publish(msg)
-        if self._value("publish_clock"):
-            self.pub_clock.publish(Clock(clock=header_stamp))
-
     def _publish_event(self, event: Event) -> None:
-        msg = GaitEvent()
-        msg.header.stamp = stamp(event.time)
-        msg.header.frame_id = FRAME_ID
-        msg.type = _EVENT_CODES[event.type]
-        swing = event.pair.other()
-        msg.leg_pair = int(swing) if event.type in (EventType.KNEE_STRIKE, EventType.KNEE_CAP, EventType.HEEL_STRIKE) \
-            else int(event.pair)
-        msg.step_index = event.step
-        msg.q = list(event.q_minus)
-        msg.dq_pre = list(event.dq_minus)
-        msg.dq_post = list(event.dq_plus) if event.type is not EventType.HEEL_STRIKE else self._unswapped(event)
-        msg.energy_lost = float(event.energy_lost)
-        msg.reason = "" if event.type in (EventType.KNEE_STRIKE, EventType.HEEL_STRIKE) else self._reason(event)
-        self.pub_events.publish(msg)
-        if event.type in (EventType.KNEE_STRIKE, EventType.KNEE_CAP):
-            self._publish_switch(_KNEE_SWITCH[swing], True, event.time)
-        elif event.type is EventType.HEEL_STRIKE:
-            # The landing pair's foot closes; the other pair lifts off and its knee is free again.
-            self._publish_switch(_FOOT_SWITCH[swing], True, event.time)
-            self._publish_switch(_FOOT_SWITCH[event.pair], False, event.time)
-            self._publish_switch(_KNEE_SWITCH[event.pair], False, event.time)
+        self.pub_events.publish(messages.gait_event(event))
+        for switch_id, closed in messages.switch_transitions(event):
+            self._publish_switch(switch_id, closed, event.time)
         log = self.get_logger().warning if event.type in (EventType.FALL, EventType.SCUFF) else self.get_logger().debug
-        log(f"{event.type.value} of the {LegPair(msg.leg_pair).name.lower()} pair at t = {event.time:.9f} s, step {event.step}"
-            + (f": {msg.reason}" if msg.reason else ""))
-
-    @staticmethod
-    def _unswapped(event: Event) -> list[float]:
-        """Post-heel-strike rates in the pre-swap order (as GaitEvent documents them)."""
-        d1, d2, _d3 = event.dq_plus
-        return [d2, d1, d1]
-
-    @staticmethod
-    def _reason(event: Event) -> str:
-        if event.type is EventType.SCUFF:
-            return "the swing foot passed below the ground"
-        if event.type is EventType.KNEE_CAP:
-            return "knee cap: the clutch was released, the knee stays free"
-        return event.reason.value.replace("_", " ")
+        log(messages.describe_event(event))
 
     def _publish_switch(self, switch_id: int, closed: bool, t: float) -> None:
         self.switch_sequence += 1
-        msg = SwitchEvent(switch_id=switch_id, closed=closed, board_time_us=board_time_us(t), sequence=self.switch_sequence)
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "sim_board"
-        self.pub_switches.publish(msg)
+        self.pub_switches.publish(messages.switch_event(switch_id, closed, t, self.switch_sequence,
+                                                        self.get_clock().now().to_msg()))
 
     def _maybe_auto_reset(self) -> None:
         if self._fall_wall_time is None or not self._value("auto_reset"):
@@ -485,7 +328,7 @@ class SimNode(Node):
             self._stepping = _StepRequest(self.walker.step + request.steps, Future())
             result = await self._stepping.done
         response.success, response.message, response.step_index, t = result
-        response.sim_time = stamp(t)
+        response.sim_time = messages.stamp(t)
         return response
 
     def _step_on(self) -> None:
@@ -537,7 +380,7 @@ class SimNode(Node):
         step's heel strike: without it the first swing would be made with both knees locked.
         """
         if self.config.knee_mode == "clutch":
-            self._publish_switch(_FOOT_SWITCH[self.walker.stance], True, self.walker.time)
+            self._publish_switch(*messages.set_down_transition(self.walker.stance), self.walker.time)
 
 
 def main(args: Optional[list[str]] = None) -> int:

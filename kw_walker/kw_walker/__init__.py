@@ -6,7 +6,7 @@ modules behind them are the library's own business:
 - ``params``: :class:`WalkerParams` (Table 3.1), :data:`PRESETS`, :func:`preset`, :func:`load_params`;
 - ``model``: :class:`SimConfig`, :class:`Walker` (always given a state), :class:`WalkerState`,
   events and phases, terrains, :class:`StepMapper`, :func:`energies`, the named points
-  (:data:`POINT_NAMES`, :func:`points`) and :func:`accelerations` from the equations of motion;
+  (:data:`POINT_NAMES`, :func:`points`), :func:`down_slope` (a point's place along the slope) and :func:`accelerations` from the equations of motion;
 - ``pairs``: :class:`LegPair`;
 - ``analysis``: :data:`PRINTED_FIXED_POINT` (the thesis's), :func:`fixed_point` (the accurate
   one, with its eigenvalues), :func:`default_state` and :func:`walker_at_fixed_point`;
@@ -27,7 +27,7 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("WalkerParams", "PRESETS", "MODELS", "ParameterError", "preset", "load_params"), "params"),
     **dict.fromkeys(("SimConfig", "Walker", "WalkerState", "Phase", "EventType", "FallReason", "Event", "Samples",
                      "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "StepMapper", "StepResult",
-                     "INTEGRATORS", "SCUFF_POLICIES", "KNEE_MODES", "energies", "POINT_NAMES", "points",
+                     "INTEGRATORS", "SCUFF_POLICIES", "KNEE_MODES", "energies", "POINT_NAMES", "points", "down_slope",
                      "accelerations", "state_from_reduced", "reduced_from_state"), "model"),
     "LegPair": "pairs",
     **dict.fromkeys(("PRINTED_FIXED_POINT", "FixedPoint", "fixed_point", "default_state", "walker_at_fixed_point",

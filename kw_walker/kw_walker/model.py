@@ -22,7 +22,7 @@ from .params import MODELS, WalkerParams, validate
 __all__ = [
     "SimConfig", "Phase", "EventType", "FallReason", "Event", "Samples", "WalkerState", "Walker",
     "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "state_from_reduced", "reduced_from_state",
-    "energies", "POINT_NAMES", "points", "accelerations", "StepMapper", "StepResult", "INTEGRATORS",
+    "energies", "POINT_NAMES", "points", "down_slope", "accelerations", "StepMapper", "StepResult", "INTEGRATORS",
     "SCUFF_POLICIES", "KNEE_MODES",
 ]
 
@@ -127,7 +127,8 @@ class Event:
     ``pair`` is the stance pair before the event; ``q_minus``/``dq_minus`` and
     ``q_plus``/``dq_plus`` are the model angles and rates just before and after it (after a heel
     strike already swapped: the new stance leg is q1). ``energy_lost`` is the kinetic energy the
-    collision dissipates (J, 0 for non-collisions).
+    collision dissipates (J, 0 for non-collisions). ``stance_foot`` is the world (x, y) of the
+    stance foot of ``pair`` at the event, m (:func:`down_slope` gives its place on the slope).
     """
 
     type: EventType
@@ -314,6 +315,12 @@ def points(q: np.ndarray, params: WalkerParams) -> dict[str, np.ndarray]:
     return {name: r[:, i] for i, name in enumerate(POINT_NAMES)}
 
 
+def down_slope(point: Sequence[float], slope: float) -> float:
+    """Distance down the slope (m) of a point at world (x, y) (x forward, y up, the true vertical),
+    measured from the origin along the nominal slope line: e.g. a foot from :attr:`Event.stance_foot`."""
+    return float(point[0] * math.cos(slope) - point[1] * math.sin(slope))
+
+
 def accelerations(q: np.ndarray, dq: np.ndarray, unlocked: np.ndarray, params: WalkerParams) -> np.ndarray:
     """Accelerations ddq (N, 3) of states q, dq (N, 3) from the equations of motion of each state's
     phase: three links (knee free) where ``unlocked`` (N,) is true, else two (knee locked)."""
@@ -453,8 +460,7 @@ class Walker:
     @property
     def stance_foot(self) -> float:
         """The stance foot's distance down the slope from the start, m."""
-        s = self.params.slope
-        return float(self._st[C.S_FX] * math.cos(s) - self._st[C.S_FY] * math.sin(s))
+        return down_slope((self._st[C.S_FX], self._st[C.S_FY]), self.params.slope)
 
     def energy(self) -> tuple[float, float]:
         """(kinetic, potential) energy now, J; potential relative to the initial stance foot's height."""
