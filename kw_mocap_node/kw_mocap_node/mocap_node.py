@@ -29,7 +29,6 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -37,7 +36,7 @@ from rclpy.parameter import Parameter
 
 from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
 from kw_contract import topics
-from kw_contract.node_support import NodeFinished, Param, declare_all, spin_node
+from kw_contract.node_support import NodeFinished, Param, add_parameter_callbacks, declare_all, spin_node
 from kw_contract.qos import qos
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
 from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
@@ -87,7 +86,6 @@ class MocapNode(Node):
 
         self._PlanarMsg, self._JointState = PlanarMsg, JointState
         declare_all(self, PARAMETERS)
-        self.add_on_set_parameters_callback(self._validate)
 
         self._smap = resolve_map(self.get_parameter("skeleton_map").value)
         self._pub_planar = self.create_publisher(PlanarMsg, topics.MOCAP_PLANAR.name, qos(topics.MOCAP_PLANAR))
@@ -110,7 +108,7 @@ class MocapNode(Node):
         self._watch_timer = self.create_timer(WATCH_S, self._poll_folder)
         if self.get_parameter("file").value:
             self._queue.append(self.get_parameter("file").value)
-        self.add_post_set_parameters_callback(self._applied)
+        add_parameter_callbacks(self, PARAMETERS, self._check, self._apply)
 
     # --- parameters ---------------------------------------------------------------------------
 
@@ -123,8 +121,8 @@ class MocapNode(Node):
             raise ValueError(f"{path}: no frames")
         return trial
 
-    def _validate(self, params: Sequence[Parameter]) -> SetParametersResult:
-        """Refuse a bad value with the reason (the old value stays)."""
+    def _check(self, params: Sequence[Parameter]) -> Optional[str]:
+        """The reason a change is refused (the old value stays), or None; a file is read here."""
         self._checked = None
         for p in params:
             v = p.value
@@ -150,11 +148,11 @@ class MocapNode(Node):
                 except (SkeletonMapError, OSError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
                     reason = f"parameter skeleton_map: {exc}"
             if reason:
-                self.get_logger().warning(f"refused: {reason}")
-                return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+                return reason
+        return None
 
-    def _applied(self, params: Sequence[Parameter]) -> None:
+    def _apply(self, params: Sequence[Parameter]) -> None:
+        """Apply a change once its values are in place: the map, a new file, the replay's pace."""
         for p in params:
             if p.name == "skeleton_map":
                 self._smap = resolve_map(p.value)
