@@ -310,3 +310,43 @@ def socat_pty_pair(processes: ProcessGroup, directory: Path, name: str = "socat"
     wait_until(lambda: all(end.exists() for end in ends) or not proc.running(), 10.0, f"{name}'s pty pair")
     assert proc.running(), proc.log()
     return ends
+
+
+# --- the emulated board ---------------------------------------------------------------------------
+
+CAN_GROUP = "239.74.163.9"  # the udp_multicast group of the tests' CAN bus
+
+
+def private_netns_reason() -> str:
+    """Empty if this process sees loopback only (a private network namespace, as ``scripts/test``
+    makes), else why udp_multicast is not used here."""
+    # /proc/self/net/dev lists the interfaces of this process's namespace (/sys may show the host's).
+    with open("/proc/self/net/dev") as f:
+        interfaces = sorted(line.split(":", 1)[0].strip() for line in f.readlines()[2:])
+    if interfaces == ["lo"]:
+        return ""
+    return (f"network interfaces {interfaces} besides loopback: not in a private network namespace "
+            "(run through scripts/test), and udp_multicast is not used on the host's network")
+
+
+def enable_loopback_multicast() -> None:
+    """In the private namespace: multicast on lo, and a route for it (idempotent)."""
+    subprocess.run(["ip", "link", "set", "lo", "multicast", "on"], check=True)
+    subprocess.run(["ip", "route", "replace", "224.0.0.0/4", "dev", "lo"], check=True)
+
+
+def start_emulator(processes: ProcessGroup, name: str, wire: str, tmp_path: Path, *params: str,
+                   timeout: float = 20.0) -> tuple[NodeProcess, list[str]]:
+    """Start kw_board_emulator on ``wire`` (serial: a pty it makes, linked in ``tmp_path``; can: the
+    udp_multicast group ``CAN_GROUP``), waiting up to ``timeout`` s for its port; return (process,
+    the controller's ``-p`` parameters to reach it)."""
+    if wire == "serial":
+        port = str(tmp_path / "ttyKW")
+        proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=serial",
+                               "-p", f"port_link:={port}", *params)
+        wait_until(lambda: os.path.exists(port) or not proc.running(), timeout, f"the pty link {port}")
+        assert proc.running(), proc.log()
+        return proc, ["-p", "board:=serial", "-p", f"serial_port:={port}"]
+    can = ["-p", "can_interface:=udp_multicast", "-p", f"can_channel:={CAN_GROUP}"]
+    proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=can", *can, *params)
+    return proc, ["-p", "board:=can", *can]

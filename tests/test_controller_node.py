@@ -7,14 +7,11 @@ heelstrike the other pair is released.
 """
 from __future__ import annotations
 
-import os
-import subprocess
-from pathlib import Path
 from typing import Optional
 
 import pytest
 
-from harness import ProcessGroup, crash, wait_until
+from harness import ProcessGroup, crash, enable_loopback_multicast, private_netns_reason, start_emulator, wait_until
 from kw_msgs.msg import ControllerState
 
 INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
@@ -22,7 +19,6 @@ STRIDE = [INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT]
 START_CLUTCHES = (False, True)  # after the outer foot landed: inner free (swings), outer locked (stands)
 SAFE = (True, True)
 TIMEOUT = 20.0  # generous: the machine stalls at times
-CAN_GROUP = "239.74.163.9"
 
 
 def thesis_clutches(switches: list[int], start: tuple[bool, bool] = START_CLUTCHES) -> list[tuple[bool, bool]]:
@@ -145,38 +141,6 @@ class Watch:
 def status_values(status) -> dict[str, str]:
     """The key/values of a DiagnosticStatus."""
     return {kv.key: kv.value for kv in status.values}
-
-
-def private_netns_reason() -> str:
-    """Empty if this process sees loopback only (a private network namespace, as ``scripts/test``
-    makes), else why udp_multicast is not used here."""
-    # /proc/self/net/dev lists the interfaces of this process's namespace (/sys may show the host's).
-    with open("/proc/self/net/dev") as f:
-        interfaces = sorted(line.split(":", 1)[0].strip() for line in f.readlines()[2:])
-    if interfaces == ["lo"]:
-        return ""
-    return (f"network interfaces {interfaces} besides loopback: not in a private network namespace "
-            "(run through scripts/test), and udp_multicast is not used on the host's network")
-
-
-def enable_loopback_multicast() -> None:
-    """In the private namespace: multicast on lo, and a route for it (idempotent)."""
-    subprocess.run(["ip", "link", "set", "lo", "multicast", "on"], check=True)
-    subprocess.run(["ip", "route", "replace", "224.0.0.0/4", "dev", "lo"], check=True)
-
-
-def start_emulator(processes: ProcessGroup, name: str, wire: str, tmp_path: Path, *params: str):
-    """Start kw_board_emulator on ``wire``; return (process, the controller's parameters to reach it)."""
-    if wire == "serial":
-        port = str(tmp_path / "ttyKW")
-        proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=serial",
-                               "-p", f"port_link:={port}", *params)
-        wait_until(lambda: os.path.exists(port) or not proc.running(), TIMEOUT, f"the pty link {port}")
-        assert proc.running(), proc.log()
-        return proc, ["-p", "board:=serial", "-p", f"serial_port:={port}"]
-    can = ["-p", "can_interface:=udp_multicast", "-p", f"can_channel:={CAN_GROUP}"]
-    proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=can", *can, *params)
-    return proc, ["-p", "board:=can", *can]
 
 
 def start_controller(processes: ProcessGroup, *params: str):
