@@ -54,6 +54,14 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str, poll: f
         time.sleep(poll)
 
 
+NODE_MODULES = {  # each node's console script -> the module with its PARAMETERS table
+    "kw_sim_node": "kw_sim_node.sim_node",
+    "kw_board_emulator": "kw_controller_node.emulator_node",
+    "kw_controller_node": "kw_controller_node.controller_node",
+    "kw_mocap_node": "kw_mocap_node.mocap_node",
+}
+
+
 # --- /dev/shm: Fast DDS's shared-memory files --------------------------------------------------
 
 _SHM_BASE = re.compile(r"^(?:sem\.)?(.*?)(?:_el|_mutex)?$")

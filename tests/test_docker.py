@@ -10,15 +10,10 @@ import re
 
 import yaml
 
-from harness import REPO
+from harness import NODE_MODULES, REPO
 
 DOCKERFILE = (REPO / "docker" / "Dockerfile").read_text()
 COMPOSE = yaml.safe_load((REPO / "docker" / "compose.yaml").read_text())
-NODES = {  # console script -> module with its PARAMETERS table
-    "kw_sim_node": "kw_sim_node.sim_node",
-    "kw_board_emulator": "kw_controller_node.emulator_node",
-    "kw_controller_node": "kw_controller_node.controller_node",
-}
 
 
 def test_the_image_installs_exactly_the_pins_through_the_setup():
@@ -45,7 +40,7 @@ def test_compose_runs_the_nodes_with_parameters_they_declare():
     assert len(domains) == 1
     for name, service in services.items():
         command = service["command"]
-        module = importlib.import_module(NODES[command[0]])
+        module = importlib.import_module(NODE_MODULES[command[0]])
         declared = {p.name for p in module.PARAMETERS}
         assigned = [command[i + 1].split(":=")[0] for i, arg in enumerate(command) if arg == "-p"]
         assert assigned and set(assigned) <= declared, f"{name}: {set(assigned) - declared} not declared by {command[0]}"
