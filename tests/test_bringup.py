@@ -14,7 +14,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from harness import ShmWatch, crash, next_domain_id, remove_shm_files, ros_environment, wait_until
+from harness import (ShmWatch, crash, enable_loopback_multicast, next_domain_id, private_netns_reason,
+                     remove_shm_files, ros_environment, start_emulator, wait_until)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -40,7 +41,7 @@ def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, pro
     result = processes.run("kw_bringup", profile, "--duration", "8", "--run-dir", str(run_dir), timeout=180)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = _summary(run_dir)
-    assert summary["profile"] == profile
+    assert summary["profile"] == profile and summary["exit_code"] == 0
     assert summary["steps"] >= 8 and summary["falls"] == 0, summary
     assert f"{summary['steps']} steps, 0 falls" in result.stdout
     controller = summary.get("controller")
@@ -257,16 +258,29 @@ def test_a_robot_profile_with_an_unusable_wire_fails_with_the_reason(processes, 
     assert f"serial_port '{tmp_path / 'no-such-port'}'" in result.stderr and "cannot be opened" in result.stderr
 
 
-def test_a_robot_profile_starts_disarmed(processes, tmp_path):
-    # The robot's board played by the emulator, started by the test; the bringup must not arm.
-    port = tmp_path / "robot.pty"
-    processes.start("board", "kw_board_emulator", "--ros-args", "-p", "link:=serial", "-p", f"port_link:={port}")
-    wait_until(port.exists, 60.0, "the emulated robot board's port")
+@pytest.mark.parametrize("wire", ["serial", "can"])
+def test_a_robot_profile_starts_disarmed(wire, processes, tmp_path):
+    # The robot's board played by the emulator, started by the test (on a pty it makes, or on a
+    # udp_multicast bus standing in for socketcan); the bringup must not arm.
+    if wire == "can":
+        reason = private_netns_reason()
+        if reason:
+            pytest.skip(reason)
+        enable_loopback_multicast()
+    _board, reach = start_emulator(processes, "board", wire, tmp_path, timeout=60.0)
+    # The controller's parameters that reach the board: the profile's target, and the bus type.
+    reach = dict(assignment.split(":=", 1) for assignment in reach[1::2])
+    target = reach["serial_port"] if wire == "serial" else reach["can_channel"]
+    bus = [] if wire == "serial" else ["--param", f"kw_controller_node:can_interface:={reach['can_interface']}"]
     run_dir = tmp_path / "run"
     # 6 s: the status line at 5 s sees the link up whatever discovery took.
-    result = processes.run("kw_bringup", "robot-serial", str(port), "--duration", "6", "--run-dir", str(run_dir),
+    result = processes.run("kw_bringup", f"robot-{wire}", target, *bus, "--duration", "6", "--run-dir", str(run_dir),
                            "--no-record", timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
+    summary = _summary(run_dir)
+    assert (summary["profile"], summary["exit_code"], summary["steps"], summary["falls"]) == (f"robot-{wire}", 0, 0, 0)
+    # Disarmed, nothing walks: no step, no frame refused.
+    assert (summary["controller"]["steps"], summary["controller"]["bad_frames"]) == (0, 0), summary
     assert "the controller is disarmed" in result.stdout and "/controller/arm:" not in result.stdout
     assert "controller DISARMED disarmed | link up" in result.stdout, result.stdout
     assert "armed |" not in result.stdout.replace("disarmed |", "")
