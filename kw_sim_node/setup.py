@@ -14,6 +14,7 @@ setup(
         (f"share/{PACKAGE}/urdf", ["urdf/kneed_walker.urdf"]),
     ],
     install_requires=["setuptools"],
+    extras_require={"test": ["pytest"]},  # colcon test runs pytest for a package with this extra
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",

@@ -15,9 +15,10 @@ setup(
     ],
     # What the library imports (numba compiles the integrator; sympy derives the equations; yaml
     # reads parameter files; tqdm draws the sweeps' progress); dask's distributed only for
-    # sweeps on a cluster (--scheduler).
+    # sweeps on a cluster (--scheduler); pytest for `colcon test` (it runs pytest for a package with a
+    # "test" extra).
     install_requires=["numpy", "scipy", "sympy", "numba", "matplotlib", "pyyaml", "tqdm"],
-    extras_require={"dask": ["distributed"]},
+    extras_require={"dask": ["distributed"], "test": ["pytest"]},
     zip_safe=False,  # numba writes its cache of compiled kernels next to the modules
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
