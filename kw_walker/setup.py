@@ -1,8 +1,30 @@
 """Build script of kw_walker: a plain Python package (``pip install ./kw_walker``, no ROS needed)
 that is also an ament_python package, so that colcon builds it in a workspace."""
+import subprocess
+import sys
+
 from setuptools import find_packages, setup
+from setuptools.command.install import install
 
 PACKAGE = "kw_walker"
+
+
+class InstallAndCompile(install):
+    """``setup.py install`` (what colcon runs), then the kernels compiled from the installed modules.
+
+    numba keys its cache to the module's file (the ``__pycache__`` beside it, checked against the
+    file's time and size), so the cache filled in the source tree does not serve an install space:
+    without this, a node's first start from it compiles for about 10 s. Skipped for a staged
+    install (``--root``: a wheel, a distribution package), whose files are copied again later.
+    """
+
+    def run(self) -> None:
+        """Install, then import the installed copy (its folder as the working folder, so that it,
+        not the source tree, is first on sys.path) and compile the kernels into its cache."""
+        super().run()
+        if self.root is None:
+            subprocess.run([sys.executable, "-c", f"import {PACKAGE}; {PACKAGE}.compile_kernels()"],
+                           cwd=self.install_lib, check=True)
 
 setup(
     name=PACKAGE,
@@ -25,6 +47,7 @@ setup(
     description="The kneed passive dynamic walker model (thesis Chapter 3): derivation, hybrid simulation, "
                 "fixed point, basin of attraction, rough terrain, the estimator's regressor; the kw_walker CLI.",
     license="Apache-2.0",
+    cmdclass={"install": InstallAndCompile},
     entry_points={
         "console_scripts": [
             "kw_walker = kw_walker.cli:main",

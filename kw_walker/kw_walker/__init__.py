@@ -9,7 +9,7 @@ modules behind them are the library's own business:
   (:data:`POINT_NAMES`, :func:`points`), :func:`down_slope` (a point's place along the slope) and :func:`accelerations` from the equations of motion;
 - ``pairs``: :class:`LegPair`;
 - ``analysis``: :data:`PRINTED_FIXED_POINT` (the thesis's), :func:`fixed_point` (the accurate
-  one, with its eigenvalues), :func:`default_state` and :func:`walker_at_fixed_point`;
+  one, with its eigenvalues), :func:`default_state`, :func:`walker_at_fixed_point` and :func:`compile_kernels`;
 - ``regressor``: the estimator's linear regressor (:func:`regressor_matrix`,
   :func:`base_parameters`, ...); ``derivation``: :func:`derive`, the symbolic source of truth;
 - ``figures``: :func:`pyplot` (matplotlib on Agg) and :func:`save_figure`.
@@ -31,7 +31,7 @@ _EXPORTS: dict[str, str] = {
                      "accelerations", "state_from_reduced", "reduced_from_state"), "model"),
     "LegPair": "pairs",
     **dict.fromkeys(("PRINTED_FIXED_POINT", "FixedPoint", "fixed_point", "default_state", "walker_at_fixed_point",
-                     "step_energy_balance", "lsq_eigenvalues"), "analysis"),
+                     "compile_kernels", "step_energy_balance", "lsq_eigenvalues"), "analysis"),
     **dict.fromkeys(("PARAMETER_NAMES", "regressor_matrix", "base_parameters", "reduced_regressor",
                      "reduced_parameters"), "regressor"),
     **dict.fromkeys(("derive", "numeric"), "derivation"),

@@ -15,7 +15,7 @@ import numpy as np
 from . import core as C
 from .model import SimConfig, StepMapper, Terrain, Walker, WalkerState, points, reduced_from_state, state_from_reduced
 from .pairs import LegPair
-from .params import WalkerParams
+from .params import PRESETS, WalkerParams
 
 __all__ = ["PRINTED_FIXED_POINT", "FixedPoint", "fixed_point", "return_map_jacobian", "lsq_eigenvalues",
            "default_state", "walker_at_fixed_point", "step_energy_balance", "LsqResult"]
@@ -147,6 +147,17 @@ def walker_at_fixed_point(params: WalkerParams, config: SimConfig, *, stance: Le
                           terrain: Terrain | None = None) -> Walker:
     """A :class:`Walker` put at :func:`default_state` of its configuration (solved once, then cached)."""
     return Walker(params, config, default_state(params, config), stance=stance, terrain=terrain)
+
+
+def compile_kernels() -> None:
+    """Compile every kernel a walk uses, or load it from numba's cache, which this fills.
+
+    numba keeps a kernel's cache in the ``__pycache__`` folder beside its module, valid while the
+    module's file keeps its modification time and size; a copy of the modules elsewhere (an install
+    space) starts with an empty cache. The setup and kw_walker's install step call this once, so
+    that no node pays the compilation (about 10 s) when it starts.
+    """
+    walker_at_fixed_point(PRESETS["default"], SimConfig()).advance(0.7)
 
 
 @dataclass(frozen=True)
