@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "kw_sim_node = kw_sim_node.sim_node:main",
+            "kw_sim_node = kw_sim_node.entry:main",
         ],
     },
 )

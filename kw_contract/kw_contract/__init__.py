@@ -6,7 +6,8 @@
 - :mod:`kw_contract.codes`: state codes that mirror the kw_msgs constants;
 - :mod:`kw_contract.joints`: joint names, leg pairs, the model angles -> joints maps;
 - :mod:`kw_contract.node_support`: what every node shares (declared parameters, the inbox onto
-  the executor thread, ``spin_node``).
+  the executor thread, ``spin_node``);
+- :mod:`kw_contract.startup`: SIGINT while a node's modules load ends it with exit code 0.
 
 ``topics``, ``codes`` and ``joints`` import nothing of ROS (the pure cores use them); ``qos`` and
 ``node_support`` need rclpy. Nothing is imported here.

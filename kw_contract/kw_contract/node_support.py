@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import difflib
 import queue
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Generic, Optional, Sequence, TypeVar
@@ -168,17 +169,26 @@ class NodeFinished(Exception):
 def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
     """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
 
-    0 after SIGINT or an external shutdown; 2 when the node refused a start-up parameter, was
+    0 after SIGINT (also while the node is being made) or an external shutdown; 2 when the node refused a start-up parameter, was
     given a parameter it does not declare (:func:`check_overrides`), or could not open its wire
     (the reason is printed on stderr, naming the parameter); the code of a :class:`NodeFinished`
     that a callback raised. ``node.close()`` is called if it exists.
     """
+    # SIGINT while the node is made (rclpy shuts the context down on it) is noted and handled once
+    # the constructor is done, not raised from inside it (numba, rclpy or a callback half-way).
+    interrupted: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
     rclpy.init(args=args)
     node: Optional[Node] = None
     code = 0
     try:
-        node = make()
-        check_overrides(node)
+        try:
+            node = make()
+            check_overrides(node)
+        finally:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        if interrupted or not rclpy.ok():
+            return code
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
