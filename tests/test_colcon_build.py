@@ -1,16 +1,23 @@
-"""The workspace builds with colcon from the venv, and what it installs runs from the install space."""
+"""The workspace builds with colcon from the venv, `colcon test` runs each package's own tests, and
+what it installs runs from the install space: the first start of the sim node finds the walker's
+kernels compiled by the build, and SIGINT at any moment of its start ends it with exit code 0."""
 from __future__ import annotations
 
+import re
+import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
-from harness import REPO
+from harness import REPO, NodeProcess, next_domain_id, ros_environment, wait_until
 
 pytestmark = pytest.mark.slow
 
+VENV = Path(sys.executable).parent.parent
 CONSOLE_SCRIPTS = {
     "kw_walker": ["kw_walker"],
     "kw_contract": [],
@@ -19,27 +26,133 @@ CONSOLE_SCRIPTS = {
     "kw_mocap_node": ["kw_mocap_node", "kw_estimate"],
     "kw_tools": ["kw_topic", "kw_record", "kw_bringup"],
 }
+# `colcon test` of every package in full takes about 110 s here (kw_walker 60 s, kw_controller_node
+# 24 s, kw_mocap_node 13 s, the other three 12 s), and the suite runs the same files anyway (the
+# testpaths of pytest.ini). Under colcon, the modules below (together about 75 s) are left out;
+# every other module of every package runs.
+COSTLY_MODULES = ("test_walker_basin", "test_walker_rough", "test_walker_sweep", "test_walker_derivation",
+                  "test_emulator_faults", "test_protocol", "test_boards", "test_fsm_property", "test_estimation")
+RESULT_LINE = re.compile(r"^build/(\w+)/pytest\.xml: (\d+) tests, (\d+) errors, (\d+) failures, (\d+) skipped$", re.M)
 
 
-def test_colcon_build_of_the_workspace(tmp_path: Path, ros_env):
-    venv = Path(sys.executable).parent.parent
-    build = subprocess.run(
-        [str(venv / "bin" / "colcon"), "build", "--base-paths", str(REPO / "ros2_ws" / "src"),
-         "--build-base", "build", "--install-base", "install",
-         "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}"],
-        cwd=tmp_path, env=ros_env, capture_output=True, text=True, timeout=600)
+def colcon(workspace: Path, env: dict[str, str], *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run colcon in ``workspace`` and return what it printed."""
+    return subprocess.run([str(VENV / "bin" / "colcon"), *args], cwd=workspace, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A workspace built once for the module: its build/ and install/ spaces."""
+    path = tmp_path_factory.mktemp("colcon")
+    build = colcon(path, ros_environment(next_domain_id()), "build", "--base-paths", str(REPO / "ros2_ws" / "src"),
+                   "--build-base", "build", "--install-base", "install",
+                   "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}")
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     assert "7 packages finished" in build.stdout, build.stdout[-2000:]
-    install = tmp_path / "install"
+    return path
+
+
+@pytest.fixture
+def installed_env(workspace: Path, ros_env: dict[str, str]) -> dict[str, str]:
+    """The test's environment with the install space sourced (the venv stays the underlay)."""
+    script = f"export AMENT_PREFIX_PATH={VENV}; source {workspace / 'install' / 'setup.bash'}; env -0"
+    out = subprocess.run(["bash", "-c", script], env=ros_env, capture_output=True, check=True, timeout=60).stdout
+    return dict(item.split("=", 1) for item in out.decode().split("\0") if "=" in item)
+
+
+def test_colcon_build_of_the_workspace(workspace: Path, installed_env: dict[str, str]):
+    install = workspace / "install"
     # `ros2 run <pkg> <exe>` looks for the executable in install/<pkg>/lib/<pkg>/.
     for package, scripts in CONSOLE_SCRIPTS.items():
         assert (install / package / "share" / "ament_index" / "resource_index" / "packages" / package).is_file()
         for script in scripts:
             assert (install / package / "lib" / package / script).is_file(), f"{package}/{script} not installed"
     # The generated interfaces, used from the install space as a sourced workspace would.
-    probe = (f"export AMENT_PREFIX_PATH={venv}; source {install}/setup.bash; "
-             "python -c 'import kw_msgs.msg as m; s = m.WalkerState(step_index=7); print(m.__file__, s.step_index)'")
-    run = subprocess.run(["bash", "-c", probe], env=ros_env, capture_output=True, text=True, timeout=60)
+    probe = "import kw_msgs.msg as m; s = m.WalkerState(step_index=7); print(m.__file__, s.step_index)"
+    run = subprocess.run([sys.executable, "-c", probe], env=installed_env, capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
     path, value = run.stdout.split()
     assert path.startswith(str(install / "kw_msgs")) and value == "7"
+
+
+def test_colcon_test_runs_each_packages_tests(workspace: Path, ros_env: dict[str, str]):
+    test = colcon(workspace, ros_env, "test", "--base-paths", str(REPO / "ros2_ws" / "src"),
+                  "--build-base", "build", "--install-base", "install", "--executor", "sequential",
+                  "--pytest-args", "-k", "not (" + " or ".join(COSTLY_MODULES) + ")")
+    assert test.returncode == 0, test.stdout[-3000:] + test.stderr[-3000:]
+    results = colcon(workspace, ros_env, "test-result", "--all", "--test-result-base", "build")
+    counts = {m[1]: tuple(map(int, m.groups()[1:])) for m in RESULT_LINE.finditer(results.stdout)}
+    assert set(counts) == set(CONSOLE_SCRIPTS), results.stdout
+    for package, (tests, errors, failures, _) in counts.items():
+        assert tests > 0 and errors == 0 and failures == 0, f"{package}: {results.stdout}"
+    assert results.returncode == 0, results.stdout
+
+
+def _kernel_cache(install: Path) -> dict[str, float]:
+    """numba's cache files of the installed kw_walker, with their modification times."""
+    folder = next((install / "kw_walker" / "lib").glob("python3*/site-packages/kw_walker/__pycache__"))
+    return {p.name: p.stat().st_mtime for p in folder.iterdir() if p.suffix in (".nbi", ".nbc")}
+
+
+def _start_sim_node(install: Path, env: dict[str, str], log_dir: Path, name: str) -> NodeProcess:
+    """The sim node started from the install space, as `ros2 run kw_sim_node kw_sim_node` would."""
+    script = install / "kw_sim_node" / "lib" / "kw_sim_node" / "kw_sim_node"
+    return NodeProcess(name, [sys.executable, str(script)], env, log_dir / f"{name}.log").start()
+
+
+def test_first_start_from_the_install_space_compiles_nothing(workspace: Path, installed_env: dict[str, str],
+                                                             shm_guard: None, tmp_path: Path):
+    install = workspace / "install"
+    cache = _kernel_cache(install)
+    assert len(cache) > 20, "kw_walker's install step left no compiled kernels"
+    started = time.monotonic()
+    node = _start_sim_node(install, installed_env, tmp_path, "sim_node")
+    wait_until(lambda: "walking" in node.log() or not node.running(), 30.0, "the sim node to walk")
+    took = time.monotonic() - started
+    node.stop_and_check()
+    assert "walking" in node.log(), node.log()
+    # Deterministic: no kernel was compiled (numba rewrites an index when it compiles); the time
+    # is 1.2 s here against 13-18 s with an empty cache, so the bound has a margin for load.
+    assert _kernel_cache(install) == cache
+    assert took < 3.0, f"first start took {took:.1f} s:\n{node.log()}"
+
+
+@pytest.fixture
+def empty_kernel_cache(workspace: Path) -> Iterator[None]:
+    """The installed kw_walker's kernel cache moved aside for a test (a source edited since the
+    build, say), then put back."""
+    folder = next((workspace / "install" / "kw_walker" / "lib").glob("python3*/site-packages/kw_walker/__pycache__"))
+    aside = folder.with_name("__pycache__.aside")
+    folder.rename(aside)
+    try:
+        yield
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+        aside.rename(folder)
+
+
+def _interrupt_during_start(install: Path, env: dict[str, str], log_dir: Path, name: str, delay: float) -> None:
+    """Start the sim node, send SIGINT after ``delay`` s, and check exit code 0 and no traceback."""
+    node = _start_sim_node(install, env, log_dir, name)
+    time.sleep(delay)
+    assert node.running(), f"{name} ended before SIGINT:\n{node.log()}"
+    assert "walking" not in node.log(), f"{name} was up before SIGINT; the delay {delay} s is too long"
+    code = node.stop(timeout=15.0)
+    assert code == 0 and "Traceback" not in node.log() and "Error" not in node.log(), \
+        f"{name}: exit code {code} after SIGINT {delay} s into its start:\n{node.log()}"
+
+
+@pytest.mark.parametrize("delay", [0.4, 0.7])
+def test_sigint_while_the_node_starts_ends_it_with_code_0(workspace: Path, installed_env: dict[str, str],
+                                                          shm_guard: None, tmp_path: Path, delay: float):
+    # The start takes about 1.2 s: 0.4 s falls in the imports, 0.7 s near the node's making. The
+    # first 0.1-0.2 s (the interpreter, the ROS wheels' re-exec, the console script's entry-point
+    # lookup) come before any code of the project, where Python's own handler still prints.
+    _interrupt_during_start(workspace / "install", installed_env, tmp_path, "sim_node", delay)
+
+
+def test_sigint_while_the_kernels_compile_ends_the_node_with_code_0(workspace: Path, installed_env: dict[str, str],
+                                                                    empty_kernel_cache: None, shm_guard: None,
+                                                                    tmp_path: Path):
+    _interrupt_during_start(workspace / "install", installed_env, tmp_path, "sim_node", 3.0)
