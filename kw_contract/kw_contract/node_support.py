@@ -22,6 +22,7 @@ import queue
 import signal
 import sys
 from dataclasses import dataclass
+from types import FrameType
 from typing import Any, Callable, Generic, Optional, Sequence, TypeVar
 
 import rclpy
@@ -166,6 +167,22 @@ class NodeFinished(Exception):
         self.message = message
 
 
+class _StartUpSigint:
+    """The SIGINT handler of :func:`spin_node`: while the node is being made, SIGINT is noted (and
+    handled once the constructor is done, not raised from inside it: numba, rclpy or a callback
+    half-way); afterwards it raises KeyboardInterrupt, as Python's own handler does."""
+
+    def __init__(self) -> None:
+        self.making = True
+        self.interrupted = False
+
+    def __call__(self, signum: int, frame: Optional[FrameType]) -> None:
+        """Note SIGINT while the node is made, raise KeyboardInterrupt afterwards."""
+        if not self.making:
+            raise KeyboardInterrupt
+        self.interrupted = True
+
+
 def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
     """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
 
@@ -174,20 +191,18 @@ def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = N
     (the reason is printed on stderr, naming the parameter); the code of a :class:`NodeFinished`
     that a callback raised. ``node.close()`` is called if it exists.
     """
-    # SIGINT while the node is made (rclpy shuts the context down on it) is noted and handled once
-    # the constructor is done, not raised from inside it (numba, rclpy or a callback half-way).
-    interrupted: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: interrupted.append(signum))
+    sigint = _StartUpSigint()
+    # Before rclpy.init: its handler (which shuts the context down) calls this one after it, and
+    # must stay installed, so the handler is never replaced later.
+    signal.signal(signal.SIGINT, sigint)
     rclpy.init(args=args)
     node: Optional[Node] = None
     code = 0
     try:
-        try:
-            node = make()
-            check_overrides(node)
-        finally:
-            signal.signal(signal.SIGINT, signal.default_int_handler)
-        if interrupted or not rclpy.ok():
+        node = make()
+        check_overrides(node)
+        sigint.making = False
+        if sigint.interrupted or not rclpy.ok():
             return code
         executor = SingleThreadedExecutor()
         executor.add_node(node)
