@@ -393,6 +393,7 @@ class BoardEmulator:
         self.clutches = SAFE_CLUTCHES
         self.applied_seq: Optional[int] = None  # seq of the last command applied (set before on_clutch)
         self.safe_state = True  # until the host is heard, the board holds both clutches
+        self._safe_epoch = 0  # + 1 each time the safe state is taken: commands received before it lapse
         self.release_max_age_us = round(release_max_age * 1e6)
         self.interlock = ReleaseInterlock(self.release_max_age_us)
         self._rng = random.Random(faults.seed)
@@ -574,7 +575,12 @@ class BoardEmulator:
         else:
             self.stats.send_failures += 1
 
-    def _apply(self, msg: ClutchCommandMsg) -> None:
+    def _apply(self, msg: ClutchCommandMsg, safe_epoch: int) -> None:
+        """Drive the clutches as ``msg`` says and acknowledge it, unless the board has taken its safe
+        state since it received ``msg`` (``safe_epoch`` then): a command of a host that was lost
+        meanwhile is not applied late."""
+        if safe_epoch != self._safe_epoch:
+            return
         changed = msg.command != self.clutches
         self.clutches = msg.command
         self.applied_seq = msg.seq
@@ -597,6 +603,7 @@ class BoardEmulator:
 
     def _set_safe(self) -> None:
         self.safe_state = True
+        self._safe_epoch += 1
         if self.clutches != SAFE_CLUTCHES:
             self.clutches = SAFE_CLUTCHES
             if self.on_clutch is not None:
@@ -605,18 +612,23 @@ class BoardEmulator:
     def _reader(self) -> None:
         while not self._stop.is_set():
             for msg in self.link.recv(0.01):
-                self._host_seen = time.monotonic()
-                if self.safe_state:
+                # The host heard, the safe state left and a command judged and applied in one step:
+                # the scheduler's check for a lost host never falls in between (it would take the
+                # safe state and have it overwritten by the command, and then, the host gone for
+                # good, never take it again).
+                with self._send_lock:
+                    self._host_seen = time.monotonic()
                     self.safe_state = False
-                if isinstance(msg, ClutchCommandMsg):
-                    self.stats.commands += 1
-                    msg = self._interlocked(msg)
-                    if self.faults.clutch_delay_s > 0:
-                        self._schedule(time.monotonic() + self.faults.clutch_delay_s, lambda m=msg: self._apply(m))
-                    else:
-                        self._apply(msg)
-                elif isinstance(msg, HostHeartbeat):
-                    self.stats.heartbeats_rx += 1
+                    if isinstance(msg, ClutchCommandMsg):
+                        self.stats.commands += 1
+                        msg, epoch = self._interlocked(msg), self._safe_epoch
+                        if self.faults.clutch_delay_s > 0:
+                            self._schedule(time.monotonic() + self.faults.clutch_delay_s,
+                                           lambda m=msg, e=epoch: self._apply(m, e))
+                        else:
+                            self._apply(msg, epoch)
+                    elif isinstance(msg, HostHeartbeat):
+                        self.stats.heartbeats_rx += 1
             self.stats.bad_frames_rx = self.link.bad_frames
 
     def _scheduler(self) -> None:
@@ -625,11 +637,13 @@ class BoardEmulator:
             now = time.monotonic()
             if now >= next_hb:
                 next_hb = now + self.heartbeat_period
-                seen = self._host_seen
-                if seen is not None and not self.safe_state and now - seen > self.host_timeout:
-                    self.stats.host_losses += 1
-                    self._set_safe()
-                with self._send_lock:  # next_seq and the events it counts are taken in one order
+                # One lock orders the loss check with the reader's handling of host frames, and
+                # next_seq with the events it counts.
+                with self._send_lock:
+                    seen = self._host_seen
+                    if seen is not None and not self.safe_state and now - seen > self.host_timeout:
+                        self.stats.host_losses += 1
+                        self._set_safe()
                     self._to_host(BoardHeartbeat(self.boot, (self.uptime_us() // 1000) & U32, self._switch_seq,
                                                  self.clutches, self.safe_state))
             due: list[Callable[[], None]] = []
