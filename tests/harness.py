@@ -13,7 +13,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Optional, Sequence
 
 import psutil
 
@@ -358,3 +358,139 @@ def start_emulator(processes: ProcessGroup, name: str, wire: str, tmp_path: Path
     can = ["-p", "can_interface:=udp_multicast", "-p", f"can_channel:={CAN_GROUP}"]
     proc = processes.start(name, "kw_board_emulator", "--ros-args", "-p", "link:=can", *can, *params)
     return proc, ["-p", "board:=can", *can]
+
+
+# -- the controller and its board, as a test client sees them ----------------------------------
+
+INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT = 0, 1, 2, 3
+STRIDE = [INNER_KNEE, INNER_FOOT, OUTER_KNEE, OUTER_FOOT]
+START_CLUTCHES = (False, True)  # after the outer foot landed: inner free (swings), outer locked (stands)
+SAFE = (True, True)
+TIMEOUT = 20.0  # generous: the machine stalls at times
+
+
+def thesis_clutches(switches: list[int], start: tuple[bool, bool] = START_CLUTCHES) -> list[tuple[bool, bool]]:
+    """The clutches after each closing of ``switches``, by the thesis's rule (an independent model)."""
+    engaged = list(start)
+    out = []
+    for sw in switches:
+        pair = 0 if sw in (INNER_KNEE, INNER_FOOT) else 1
+        if sw in (INNER_KNEE, OUTER_KNEE):
+            engaged[pair] = True  # kneestrike: lock the pair that struck
+        else:
+            engaged[1 - pair] = False  # heelstrike: release the other pair, the new swing pair
+        out.append(tuple(engaged))
+    return out
+
+
+class Watch:
+    """The test client's view of the controller's and the board's topics."""
+
+    def __init__(self, client) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from kw_msgs.msg import ClutchCommand, ClutchState, ControllerState, SwitchEvent
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_srvs.srv import Trigger
+
+        self.client = client
+        node = client.node
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.clutch_states: list = []
+        self.commands: list = []
+        self.states: list = []
+        self.diagnostics: list = []
+        node.create_subscription(ClutchState, "/board/clutch_state", self.clutch_states.append, latched)
+        node.create_subscription(ClutchCommand, "/controller/clutch_command", self.commands.append, deep)
+        node.create_subscription(ControllerState, "/controller/state", self.states.append, latched)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.switch_pub = node.create_publisher(SwitchEvent, "/board/switches", deep)
+        self._switch_cls = SwitchEvent
+        self.trigger = {name: node.create_client(Trigger, f"/controller/{name}") for name in ("arm", "disarm", "reset")}
+        self._trigger_req = Trigger.Request
+        self._set_srv = SetParameters
+        self._set_clients: dict = {}
+        self.seq = 0
+
+    @property
+    def state(self):
+        """The last /controller/state."""
+        return self.states[-1] if self.states else None
+
+    def arm_and_sync(self) -> None:
+        """Arm (SYNCING, both clutches engaged), then land the outer foot: the machine walks, inner swinging."""
+        from kw_msgs.msg import ControllerState
+
+        assert self.call("arm").success
+        self.until(lambda: self.state.armed and self.state.fsm_state == ControllerState.SYNCING, "armed: syncing")
+        assert self.clutches() == SAFE  # nothing released before a heel strike
+        self.switch(OUTER_FOOT)
+        self.wait_clutches(START_CLUTCHES, "synchronised by the outer landing")
+        self.until(lambda: self.state.fsm_state == INNER_KNEE, "walking: waiting for the inner knee")
+
+    def until(self, cond, what: str, timeout: float = TIMEOUT) -> None:
+        """Spin until ``cond`` holds."""
+        self.client.spin_until(cond, timeout, what)
+
+    def switch(self, switch_id: int, closed: bool = True, board_time_us: Optional[int] = None) -> None:
+        """Publish one switch transition (sequence numbers counted here)."""
+        self.seq += 1
+        msg = self._switch_cls()
+        msg.header.stamp = self.client.node.get_clock().now().to_msg()
+        msg.switch_id = switch_id
+        msg.closed = closed
+        msg.board_time_us = board_time_us if board_time_us is not None else 1_000_000 + self.seq * 250_000
+        msg.sequence = self.seq
+        self.switch_pub.publish(msg)
+
+    def clutches(self) -> Optional[tuple[bool, bool]]:
+        """The last /board/clutch_state, as (inner, outer)."""
+        return tuple(bool(x) for x in self.clutch_states[-1].engaged) if self.clutch_states else None
+
+    def wait_clutches(self, expected: tuple[bool, bool], what: str) -> None:
+        """Spin until /board/clutch_state reports ``expected``."""
+        self.until(lambda: self.clutches() == expected, f"{what}: clutch state {expected} (now {self.clutches()})")
+
+    def stride(self, switches: list[int] = STRIDE) -> list[tuple[bool, bool]]:
+        """Play ``switches`` (closings), each after the board applied the previous command; return the states seen."""
+        seen = []
+        for sw, expected in zip(switches, thesis_clutches(switches)):
+            n = len(self.clutch_states)
+            self.switch(sw)
+            self.until(lambda: len(self.clutch_states) > n and self.clutches() == expected,
+                       f"the clutch state {expected} after switch {sw} (seen {self.clutches()})")
+            seen.append(self.clutches())
+        return seen
+
+    def call(self, name: str):
+        """Call /controller/<name> (std_srvs/Trigger)."""
+        return self.client.call(self.trigger[name], self._trigger_req())
+
+    def set_parameter(self, name: str, value, node: str = "kw_controller_node"):
+        """Set one parameter of ``node``; return the SetParametersResult."""
+        from rclpy.parameter import Parameter
+
+        if node not in self._set_clients:
+            self._set_clients[node] = self.client.node.create_client(self._set_srv, f"/{node}/set_parameters")
+        req = self._set_srv.Request()
+        req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        return self.client.call(self._set_clients[node], req).results[0]
+
+    def status(self, name: str):
+        """The last diagnostic status named ``kw_controller_node: <name>``."""
+        for array in reversed(self.diagnostics):
+            for st in array.status:
+                if st.name == f"kw_controller_node: {name}":
+                    return st
+        return None
+
+
+def status_values(status) -> dict[str, str]:
+    """The key/values of a DiagnosticStatus."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def start_controller(processes: ProcessGroup, *params: str):
+    """Start kw_controller_node with ``params`` (``-p name:=value`` pairs)."""
+    return processes.start("controller", "kw_controller_node", "--ros-args", *params)

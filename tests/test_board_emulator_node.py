@@ -7,8 +7,7 @@ import queue
 import subprocess
 import time
 
-from harness import wait_until
-from test_controller_node import TIMEOUT, Watch
+from harness import TIMEOUT, Watch, wait_until
 
 from std_srvs.srv import Trigger
 

@@ -29,8 +29,7 @@ from typing import Callable, Optional
 
 import pytest
 
-from harness import socat_pty_pair, start_emulator
-from test_controller_node import TIMEOUT, Watch, start_controller, status_values
+from harness import TIMEOUT, Watch, socat_pty_pair, start_controller, start_emulator, status_values
 
 FOOT_SWITCH = {0: 1, 1: 3}  # leg pair -> SwitchEvent.SWITCH_*_FOOT
 EMULATOR = "kw_board_emulator"

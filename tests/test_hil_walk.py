@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from harness import enable_loopback_multicast, private_netns_reason, start_emulator
-from test_controller_node import SAFE, TIMEOUT, Watch, start_controller, status_values
+from harness import (
+    SAFE, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator, status_values)
 
 WALK_STEPS = 30
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
