@@ -10,7 +10,7 @@ from kw_controller_node.protocol.interlock import DEFAULT_RELEASE_MAX_AGE_US, Re
 from kw_controller_node.protocol.messages import ClutchCommandMsg, SwitchEvent
 from kw_controller_node.signals import SAFE_CLUTCHES, ClutchCommand, LegPair, Switch
 
-from board_rig import make_rig
+from board_rig import Rig
 
 RELEASE_INNER = ClutchCommand(inner=False, outer=True)
 RELEASE_OUTER = ClutchCommand(inner=True, outer=False)
@@ -79,58 +79,40 @@ def test_the_interlock_needs_a_positive_age() -> None:
         ReleaseInterlock(max_age_us=0)
 
 
-@pytest.mark.parametrize("kind", ["serial", "can"])
-def test_a_release_written_after_a_host_stall_is_refused_and_the_host_doubts(kind: str, tmp_path) -> None:
+def test_a_release_written_after_a_host_stall_is_refused_and_the_host_doubts(rig: Rig) -> None:
     """The host decides to release the inner pair on the outer pair's landing, then stalls before it
     writes (its heartbeat goes on here, so the board never takes its safe state); meanwhile the
     inner pair lands. The late release is refused: the board keeps both engaged, its ack says so,
     the adapter raises CLUTCH_MISMATCH, and the state machine doubts."""
-    rig = make_rig(kind, tmp_path)
     rig.emulator.interlock = ReleaseInterlock()  # the default age limit, not the rig's generous one
-    rig.emulator.start()
-    rig.adapter.open()
-    try:
-        assert rig.adapter.wait_link(5.0)
-        fsm = ClutchFsm(debounce_us=0)
-        fsm.arm()
-        outer = rig.landing(LegPair.OUTER)
-        decided = fsm.on_switch(outer.event.switch, outer.event.closed, outer.board_us)
-        assert decided.command == RELEASE_INNER and fsm.state.walking
-        inner = rig.landing(LegPair.INNER)  # the inner pair lands while the host is stalled
-        seq = rig.adapter.send_clutch_command(decided.command, cause=outer)  # the late write
-        ack = rig.next_ack(seq)
-        assert ack.ack.clutches == SAFE_CLUTCHES and rig.emulator.clutches == SAFE_CLUTCHES
-        assert rig.emulator.stats.releases_refused == 1
-        assert f"INNER has landed (event {inner.event.seq}) since event {outer.event.seq}" \
-            in rig.emulator.interlock.last_refusal
-        fault = rig.next_event(BoardFault)
-        assert fault.kind is FaultKind.CLUTCH_MISMATCH and f"command {seq}" in fault.detail
-        fsm.doubt(fault.kind)
-        assert fsm.state is FsmState.SYNCING and fsm.command == SAFE_CLUTCHES
-        # The next landing, fresh, releases the other pair again.
-        outer = rig.landing(LegPair.OUTER)
-        r = fsm.on_switch(outer.event.switch, outer.event.closed, outer.board_us)
-        seq = rig.adapter.send_clutch_command(r.command, cause=outer)
-        assert rig.next_ack(seq).ack.clutches == RELEASE_INNER
-        assert rig.emulator.stats.releases_refused == 1
-    finally:
-        rig.adapter.close()
-        rig.emulator.stop()
+    fsm = ClutchFsm(debounce_us=0)
+    fsm.arm()
+    outer = rig.landing(LegPair.OUTER)
+    decided = fsm.on_switch(outer.event.switch, outer.event.closed, outer.board_us)
+    assert decided.command == RELEASE_INNER and fsm.state.walking
+    inner = rig.landing(LegPair.INNER)  # the inner pair lands while the host is stalled
+    seq = rig.adapter.send_clutch_command(decided.command, cause=outer)  # the late write
+    ack = rig.next_ack(seq)
+    assert ack.ack.clutches == SAFE_CLUTCHES and rig.emulator.clutches == SAFE_CLUTCHES
+    assert rig.emulator.stats.releases_refused == 1
+    assert f"INNER has landed (event {inner.event.seq}) since event {outer.event.seq}" \
+        in rig.emulator.interlock.last_refusal
+    fault = rig.next_event(BoardFault)
+    assert fault.kind is FaultKind.CLUTCH_MISMATCH and f"command {seq}" in fault.detail
+    fsm.doubt(fault.kind)
+    assert fsm.state is FsmState.SYNCING and fsm.command == SAFE_CLUTCHES
+    # The next landing, fresh, releases the other pair again.
+    outer = rig.landing(LegPair.OUTER)
+    r = fsm.on_switch(outer.event.switch, outer.event.closed, outer.board_us)
+    seq = rig.adapter.send_clutch_command(r.command, cause=outer)
+    assert rig.next_ack(seq).ack.clutches == RELEASE_INNER
+    assert rig.emulator.stats.releases_refused == 1
 
 
-def test_a_board_reset_forgets_its_landings(tmp_path) -> None:
-    rig = make_rig("serial", tmp_path)
-    rig.emulator.start()
-    rig.adapter.open()
-    try:
-        assert rig.adapter.wait_link(5.0)
-        outer = rig.landing(LegPair.OUTER)
-        boot = rig.emulator.reset()
-        assert rig.wait(lambda: rig.adapter.sync.boot == boot)  # the host believes the new boot
-        seq = rig.adapter.send_clutch_command(RELEASE_INNER, cause=outer)
-        assert rig.next_ack(seq).ack.clutches == SAFE_CLUTCHES
-        assert "not the last landing of OUTER" in rig.emulator.interlock.last_refusal
-    finally:
-        rig.adapter.close()
-        rig.emulator.stop()
-
+def test_a_board_reset_forgets_its_landings(rig: Rig) -> None:
+    outer = rig.landing(LegPair.OUTER)
+    boot = rig.emulator.reset()
+    assert rig.wait(lambda: rig.adapter.sync.boot == boot)  # the host believes the new boot
+    seq = rig.adapter.send_clutch_command(RELEASE_INNER, cause=outer)
+    assert rig.next_ack(seq).ack.clutches == SAFE_CLUTCHES
+    assert "not the last landing of OUTER" in rig.emulator.interlock.last_refusal
