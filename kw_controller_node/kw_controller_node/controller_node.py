@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -162,10 +162,10 @@ class ControllerNode(WireNode):
         if problem is not None:
             self.get_logger().error(f"NOT READY: {problem}")
 
-    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
+    def _apply_parameters(self, params: Sequence[Parameter]) -> None:
         fsm: Optional[ClutchFsm] = getattr(self, "fsm", None)
         if fsm is None:  # still declaring: _setup reads the values
-            return None
+            return
         for p in params:
             if p.name == "debounce":
                 fsm.debounce_us = round(p.value * 1e6)
@@ -173,7 +173,6 @@ class ControllerNode(WireNode):
                 fsm.sync_max_age_us = round(p.value * 1e6)
             elif p.name in self.adapter.RUNTIME_PARAMETERS:
                 self.adapter.set_parameter(p.name, p.value)
-        return None
 
     def close(self) -> None:
         """Stop the board adapter (its thread and its wire)."""

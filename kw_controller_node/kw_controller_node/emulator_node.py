@@ -38,7 +38,7 @@ or ``<can_interface>:<can_channel>``. Nothing is printed on stdout before it (RO
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+from typing import Optional, Sequence
 
 from rclpy.time import Time
 from rclpy.parameter import Parameter
@@ -134,17 +134,28 @@ class BoardEmulatorNode(WireNode):
         wire = CanWire.of(self)
         return CanLink(wire.interface, wire.channel, base_id=wire.base_id), wire.location
 
-    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
+    def _faults_after(self, params: Sequence[Parameter]) -> Optional[FaultInjection]:
+        """The injected faults once ``params`` are applied (None: they change none); raises
+        ValueError for an invalid one (FaultInjection is the one place that knows what is valid)."""
         changes = {FAULT_FIELDS[p.name]: p.value for p in params if p.name in FAULT_FIELDS}
+        if not changes:
+            return None
         emulator: Optional[BoardEmulator] = getattr(self, "emulator", None)
-        if changes and emulator is not None:
-            try:  # FaultInjection is the one place that knows what a valid fault is
-                faults = dataclasses.replace(emulator.faults, **changes)
-            except ValueError as exc:
-                return f"fault injection: {exc}"
+        return dataclasses.replace(FaultInjection() if emulator is None else emulator.faults, **changes)
+
+    def _check_parameters(self, params: Sequence[Parameter]) -> Optional[str]:
+        try:
+            self._faults_after(params)
+        except ValueError as exc:
+            return f"fault injection: {exc}"
+        return None
+
+    def _apply_parameters(self, params: Sequence[Parameter]) -> None:
+        emulator: Optional[BoardEmulator] = getattr(self, "emulator", None)
+        faults = self._faults_after(params)
+        if faults is not None and emulator is not None:
             emulator.set_faults(faults)
             self.get_logger().info(f"faults now {faults}")
-        return None
 
     def _on_switch(self, msg: SwitchEventMsg) -> None:
         try:

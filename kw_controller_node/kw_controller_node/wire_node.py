@@ -14,11 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Optional, Sequence
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from kw_contract.node_support import Param, check_choices, declare_all
+from kw_contract.node_support import Param, add_parameter_callbacks, declare_all
 
 from kw_controller_node.protocol.can_frames import DEFAULT_BASE_ID
 
@@ -73,8 +72,9 @@ class WireNode(Node):
     """A node at one end of the wire: its :attr:`PARAMETERS` declared and checked, built by :meth:`_setup`.
 
     A subclass gives ``NAME`` and ``PARAMETERS``, builds itself in ``_setup`` (its parameters are
-    declared by then), applies changed parameters in ``_apply_parameters`` and releases its wire in
-    ``close``.
+    declared by then), checks a change in ``_check_parameters`` (on-set: checks only), applies it
+    in ``_apply_parameters`` (post-set), as every node of the stack does
+    (:func:`kw_contract.node_support.add_parameter_callbacks`), and releases its wire in ``close``.
     """
 
     NAME: ClassVar[str]
@@ -85,7 +85,7 @@ class WireNode(Node):
         super().__init__(self.NAME, **kwargs)
         try:
             # Registered before declaring, so that start-up values pass the same checks.
-            self.add_on_set_parameters_callback(self._on_set_parameters)
+            add_parameter_callbacks(self, self.PARAMETERS, self._check_all, self._apply_parameters)
             declare_all(self, self.PARAMETERS)
             self._setup()
         except BaseException:  # a refused parameter or a wire that cannot be opened: leave nothing behind
@@ -101,22 +101,17 @@ class WireNode(Node):
         """Build the node (publishers, services, the wire)."""
         raise NotImplementedError
 
-    def _apply_parameters(self, params: list[Parameter]) -> Optional[str]:
-        """Apply parameters that passed the checks (also called while declaring, before :meth:`_setup`
-        has built what they apply to); the reason if they are refused after all, or None."""
+    def _check_parameters(self, params: Sequence[Parameter]) -> Optional[str]:
+        """The subclass's own checks of a change (the wire's are made already): the reason to refuse
+        it, or None. Checks only: nothing is applied here."""
         return None
+
+    def _apply_parameters(self, params: Sequence[Parameter]) -> None:
+        """Apply a change that passed the checks (also called while declaring, before :meth:`_setup`
+        has built what it applies to)."""
 
     def close(self) -> None:
         """Release the wire (called when the set-up fails, and at the end of the node)."""
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for p in params:
-            reason = check_choices(self.PARAMETERS, p) or check_wire_parameter(p)
-            if reason is not None:
-                break
-        else:
-            reason = self._apply_parameters(params)
-        if reason is not None:
-            self.get_logger().warning(f"refused: {reason}")
-            return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+    def _check_all(self, params: Sequence[Parameter]) -> Optional[str]:
+        return next(filter(None, map(check_wire_parameter, params)), None) or self._check_parameters(params)
