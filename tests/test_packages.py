@@ -32,7 +32,7 @@ PROJECT = set(PACKAGES) | {"kw_msgs"}
 # module of the contract, the messages, and mocap's reader options (shared by the CLIs).
 PUBLIC = {"kw_walker": {"kw_walker"}, "kw_contract": {"kw_contract", "kw_contract.topics", "kw_contract.qos",
                                                       "kw_contract.codes", "kw_contract.joints",
-                                                      "kw_contract.node_support"},
+                                                      "kw_contract.node_support", "kw_contract.startup"},
           "kw_msgs": {"kw_msgs.msg", "kw_msgs.srv"}, "kw_mocap_node": {"kw_mocap_node.trial"}}
 
 
@@ -103,7 +103,8 @@ def test_the_model_library_needs_no_ros_and_requires_what_it_imports() -> None:
                          timeout=60, check=True)
     requires, extras = json.loads(out.stdout)
     assert set(requires) == set(DISTRIBUTIONS.values())
-    assert extras == {extra: [name] for name, extra in OPTIONAL.items()}
+    # and the "test" extra that colcon test looks for to run a package's tests with pytest
+    assert extras == {**{extra: [name] for name, extra in OPTIONAL.items()}, "test": ["pytest"]}
 
 
 def test_the_model_library_runs_without_any_ros_module_loaded() -> None:
