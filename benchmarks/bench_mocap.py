@@ -49,7 +49,7 @@ def throughput(folder: Path, frames: int, extra_markers: int) -> None:
     print(f"{n} frames x {len(markers)} markers ({size:.1f} MB):")
     print(f"  parse      {t1 - t0:7.3f} s  {n / (t1 - t0):12.0f} frames/s  (numpy.loadtxt alone: {t5 - t4:.3f} s, ratio {(t1 - t0) / (t5 - t4):.2f})")
     print(f"  projection {t2 - t1:7.3f} s  {n / (t2 - t1):12.0f} frames/s")
-    print(f"  phases + derivatives {t3 - t2:7.3f} s  {n / (t3 - t2):12.0f} frames/s  ({len(kin.events)} events)")
+    print(f"  segments + derivatives{t3 - t2:7.3f} s  {n / (t3 - t2):12.0f} frames/s  ({len(kin.events)} events)")
     print(f"  total      {t3 - t0:7.3f} s  {n / (t3 - t0):12.0f} frames/s")
     t6 = time.perf_counter()
     differentiate(planar.q, rate, 10.0)

@@ -26,7 +26,7 @@ installs without this package); the maps take either, by value.
 from __future__ import annotations
 
 from enum import IntEnum
-from typing import Sequence
+from typing import Sequence, TypeVar
 
 JOINT_NAMES: tuple[str, str, str, str] = ("inner_hip", "inner_knee", "outer_hip", "outer_knee")
 """The order of the joints in every JointState this project publishes."""
@@ -43,6 +43,24 @@ class LegPair(IntEnum):
         return LegPair(1 - self)
 
 
+T = TypeVar("T")
+
+
+def inner_outer(stance_value: T, swing_value: T, stance: int) -> tuple[T, T]:
+    """(inner pair's, outer pair's) value from (stance pair's, swing pair's) value, with the pair
+    ``stance`` (a :class:`LegPair`, or the model's, or the value of either) standing.
+
+    Any value per pair: angles, their rates, a leg's link values, arrays of them.
+    """
+    return (stance_value, swing_value) if stance == LegPair.INNER else (swing_value, stance_value)
+
+
+def stance_swing(inner_value: T, outer_value: T, stance: int) -> tuple[T, T]:
+    """(stance pair's, swing pair's) value from (inner pair's, outer pair's): the inverse of
+    :func:`inner_outer` (the same swap, read the other way)."""
+    return inner_outer(inner_value, outer_value, stance)
+
+
 def _pair_joints(thigh: float, shank: float) -> tuple[float, float]:
     """Hip and knee of one pair from its thigh and shank angles from the vertical."""
     return thigh, thigh - shank
@@ -54,7 +72,7 @@ def joint_positions(q: Sequence[float], stance: int) -> list[float]:
     q1, q2, q3 = q
     stance_joints = _pair_joints(q1, q1)
     swing_joints = _pair_joints(q2, q3)
-    inner, outer = (stance_joints, swing_joints) if stance == LegPair.INNER else (swing_joints, stance_joints)
+    inner, outer = inner_outer(stance_joints, swing_joints, stance)
     return [inner[0], inner[1], outer[0], outer[1]]
 
 

@@ -74,13 +74,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 phases = [int(x) for x in args.phases.split(",")]
             except ValueError:
                 raise ValueError(f"--phases: expected comma-separated integers, got {args.phases!r}") from None
-            n = len(kin.swing_phases())
+            n = len(kin.swing_segments())
             bad = [i for i in phases if not 0 <= i < n]
             if bad:
                 raise ValueError(f"--phases: {bad} out of range; the trial has {n} swing phases")
         samples = swing_samples(kin, margin=args.margin, phases=phases)
         est = estimate(args.method, samples, kin.rate, ms=args.ms, b1=args.b1, g=args.g)
-        print(f"{args.csv}: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.swing_phases())} swing phases, {len(kin.events)} events")
+        print(f"{args.csv}: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.swing_segments())} swing phases, {len(kin.events)} events")
         print(est.summary())
         if args.compare:
             cmp = compare_swing(kin, phases[0] if phases else 0)

@@ -393,15 +393,15 @@ def swing_samples(kin: "PlanarKinematics", margin: float = 0.02, phases: Sequenc
 
     The trim keeps out the frames next to the collisions, where the finite differences and the
     filter mix the two sides of a velocity jump. ``phases``: indices into
-    ``kin.swing_phases(min_frames)``; default all. ``interval``: (t0, t1) in the trial's time
+    ``kin.swing_segments(min_frames)``; default all. ``interval``: (t0, t1) in the trial's time
     (``kin.time``); only the frames inside it are kept.
     """
-    swings = kin.swing_phases(min_frames)
+    swings = kin.swing_segments(min_frames)
     chosen = swings if phases is None else [swings[i] for i in phases]
     m = int(round(margin * kin.rate))
     out = []
-    for ph in chosen:
-        a, b = ph.start + m, ph.stop - m
+    for seg in chosen:
+        a, b = seg.start + m, seg.stop - m
         if interval is not None:
             inside = np.flatnonzero((kin.time[a:b] >= interval[0]) & (kin.time[a:b] <= interval[1]))
             if inside.size == 0:
@@ -452,17 +452,17 @@ def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerP
     """
     from kw_mocap_node.synthetic import simulate_walk
 
-    swings = kin.swing_phases(min_frames)
+    swings = kin.swing_segments(min_frames)
     if not 0 <= phase_index < len(swings):
         raise IndexError(f"compare_swing: phase {phase_index} asked for, the data have {len(swings)} swing phases")
-    ph = swings[phase_index]
-    q0, dq0 = kin.model_q[ph.start], kin.model_dq[ph.start]
+    seg = swings[phase_index]
+    q0, dq0 = kin.model_q[seg.start], kin.model_dq[seg.start]
     if not (np.isfinite(q0).all() and np.isfinite(dq0).all()):
         raise ValueError(f"compare_swing: the first frame of swing phase {phase_index} has a gap")
     # Right after a heel strike the knee is straight; marker noise can make it look slightly
     # hyperextended (q3 > q2), a state the model refuses: start it straight instead.
     q0 = np.array([q0[0], q0[1], min(q0[1], q0[2])])
-    t = kin.time[ph.start:ph.stop] - kin.time[ph.start]
+    t = kin.time[seg.start:seg.stop] - kin.time[seg.start]
     duration = float(t[-1])
     sim = simulate_walk(params, y0=np.concatenate([q0, dq0]), duration=1.5 * duration + 2.0 / kin.rate,
                         rate=kin.rate, stop_at_knee_strike=True)
@@ -474,7 +474,7 @@ def compare_swing(kin: "PlanarKinematics", phase_index: int = 0, params: WalkerP
         simulated[t > sim_dur + 1e-12] = np.nan
     else:
         sim_dur = float("nan")
-    measured = kin.model_q[ph.start:ph.stop]
+    measured = kin.model_q[seg.start:seg.stop]
     both = np.isfinite(simulated).all(axis=1) & np.isfinite(measured).all(axis=1)
     rms = np.sqrt(np.mean((simulated[both] - measured[both]) ** 2, axis=0)) if both.any() else np.full(3, np.nan)
-    return SwingComparison(t, measured, simulated, rms, ph.t_stop - ph.t_start, sim_dur)
+    return SwingComparison(t, measured, simulated, rms, seg.t_stop - seg.t_start, sim_dur)

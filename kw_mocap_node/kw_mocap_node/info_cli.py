@@ -64,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.map:
             kin = trial_from_capture(capture, args.map).kin  # the file read once
             print(f"{args.map} fits: plane rotation {kin.plane_rotation:.4f} rad, {len(kin.events)} events, "
-                  f"{len(kin.swing_phases())} swing phases")
+                  f"{len(kin.swing_segments())} swing phases")
         for line in capture_report(capture):
             print(f"  report: {line}")
         return 0

@@ -1,4 +1,5 @@
-"""Derivatives, resampling, and the walker's phases and events found in motion-capture data.
+"""Derivatives, resampling, and the walker's segments (the frames between two collisions) and
+events found in motion-capture data.
 
 Derivatives follow the thesis (section 4.3): differences of the positions over the frame time,
 low-pass filtered without phase lag (Butterworth, ``scipy.signal.sosfiltfilt``, default cutoff
@@ -7,15 +8,15 @@ between frames; averaging neighbours puts them back on the frames ("resampling s
 three vectors correspond to the same time instants"), so q, dq and ddq are all given at the
 frame times. With the filter off this is the central difference, exact to O(dt^2).
 
-Velocities jump at the collisions (knee lock, heel strike), so a filter run across one would
+Velocities jump at the collisions (knee strike, heel strike), so a filter run across one would
 smear the jump into both phases; :func:`differentiate` therefore works on each continuous
 stretch between ``breaks`` separately, and :func:`planar_kinematics` breaks at the events that
-:func:`detect_phases` finds, and at every hole in the frame numbers (frames missing from the
+:func:`detect_segments` finds, and at every hole in the frame numbers (frames missing from the
 export altogether, :attr:`PlanarKinematics.holes`): a difference taken across a hole with the
 frame time would be wrong by the hole's length.
 
-Phase detection uses only the angles: the swing pair's knee flexion (thigh minus shank angle)
-rises above ``bend_tol`` and falls back below ``lock_tol`` (the knee lock); in the locked phase
+Segments and events are found from the angles only: the swing pair's knee flexion (thigh minus shank angle)
+rises above ``bend_tol`` and falls back below ``lock_tol`` (the knee strike); in the locked phase
 the heel strike is where ``q_stance + q_swing + 2 slope`` crosses zero going down (the condition
 of the model), after which the pairs swap.
 """
@@ -29,13 +30,13 @@ from typing import Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from kw_contract.joints import LegPair
+from kw_contract.joints import LegPair, stance_swing
 from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
 DEFAULT_CUTOFF_HZ = 10.0
 """The thesis's low-pass cutoff (section 4.3)."""
 
-KNEE_LOCK = "knee_lock"
+KNEE_STRIKE = "knee_strike"
 HEEL_STRIKE = "heel_strike"
 UNLOCKED = "unlocked"
 LOCKED = "locked"
@@ -144,10 +145,10 @@ def resample(time: np.ndarray, values: np.ndarray, new_time: np.ndarray) -> np.n
 
 @dataclass(frozen=True)
 class GaitEvent:
-    """A knee lock or heel strike found in the data.
+    """A knee strike or heel strike found in the data.
 
     ``index`` is the first frame (row) after the event; ``time`` the crossing time interpolated
-    between frames; ``leg_pair`` the pair that struck (swing pair at a knee lock, landing pair
+    between frames; ``leg_pair`` the pair that struck (swing pair at a knee strike, landing pair
     at a heel strike).
     """
 
@@ -158,8 +159,9 @@ class GaitEvent:
 
 
 @dataclass(frozen=True)
-class Phase:
-    """A stretch of frames ``[start, stop)`` with one stance pair, knee unlocked or locked."""
+class Segment:
+    """The frames ``[start, stop)`` between two collisions: one stance pair, and one phase of the
+    model (``kind``: :data:`UNLOCKED`, the knee free, or :data:`LOCKED`)."""
 
     kind: str
     stance: LegPair
@@ -170,7 +172,7 @@ class Phase:
 
     @property
     def frames(self) -> int:
-        """Number of frames in the phase."""
+        """Number of frames in the segment."""
         return self.stop - self.start
 
 
@@ -188,17 +190,17 @@ def _crossing_time(t: np.ndarray, y: np.ndarray, k: int, level: float) -> float:
     return float(t[k - 1] + min(max(f, 0.0), 1.0) * (t[k] - t[k - 1]))
 
 
-def detect_phases(
+def detect_segments(
     planar: PlanarData,
     slope: float = 0.0504,
     lock_tol: float = 0.01,
     bend_tol: float = 0.05,
     initial_stance: LegPair | None = None,
-) -> tuple[list[Phase], list[GaitEvent]]:
-    """Swing (knee unlocked) and locked phases, and the knee-lock and heel-strike events.
+) -> tuple[list[Segment], list[GaitEvent]]:
+    """The segments, swing (knee unlocked) and locked, and the knee-strike and heel-strike events.
 
     ``lock_tol`` (rad): a knee with flexion at or below it is straight; ``bend_tol`` (rad): a
-    swing knee must first bend beyond it before a lock counts. ``initial_stance``: the pair
+    swing knee must first bend beyond it before a knee strike counts. ``initial_stance``: the pair
     standing at the first frame; by default the pair whose knee stays straighter over the
     first step. Frames with NaN angles are skipped over (no event is found inside a gap).
     """
@@ -228,7 +230,7 @@ def detect_phases(
     cross_at = np.flatnonzero((s[1:] <= 0) & (s[:-1] > 0) & ahead[1:]) + 1
     phase = LOCKED if (cross_at.size and (not bend_at.size or cross_at[0] < bend_at[0])) else UNLOCKED
     armed = phase == UNLOCKED and bool(sw_flex[0] > bend_tol)
-    phases: list[Phase] = []
+    segments: list[Segment] = []
     events: list[GaitEvent] = []
     start = 0
     for k in range(1, n):
@@ -241,8 +243,8 @@ def detect_phases(
                 armed = True
             elif armed and f <= lock_tol:
                 tk = _crossing_time(t, flex[sw], k, lock_tol)
-                events.append(GaitEvent(KNEE_LOCK, k, tk, sw))
-                phases.append(Phase(UNLOCKED, stance, start, k, float(t[start]), tk))
+                events.append(GaitEvent(KNEE_STRIKE, k, tk, sw))
+                segments.append(Segment(UNLOCKED, stance, start, k, float(t[start]), tk))
                 phase, start, armed = LOCKED, k, False
         else:
             sig = hs
@@ -251,13 +253,13 @@ def detect_phases(
             if math.isfinite(a) and math.isfinite(b) and a > 0 >= b and ahead:
                 tk = _crossing_time(t, sig, k, 0.0)
                 events.append(GaitEvent(HEEL_STRIKE, k, tk, sw))
-                phases.append(Phase(LOCKED, stance, start, k, float(t[start]), tk))
+                segments.append(Segment(LOCKED, stance, start, k, float(t[start]), tk))
                 stance, phase, start, armed = sw, UNLOCKED, k, False
-    phases.append(Phase(phase, stance, start, n, float(t[start]), float(t[-1])))
-    return phases, events
+    segments.append(Segment(phase, stance, start, n, float(t[start]), float(t[-1])))
+    return segments, events
 
 
-def model_angles(planar: PlanarData, phases: Sequence[Phase], values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def model_angles(planar: PlanarData, segments: Sequence[Segment], values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The model's (q1, q2, q3) per frame and the stance pair per frame.
 
     q1 is the stance pair's leg (the mean of its thigh and shank angles, equal when straight),
@@ -267,14 +269,13 @@ def model_angles(planar: PlanarData, phases: Sequence[Phase], values: np.ndarray
     v = planar.q if values is None else values
     out = np.full((v.shape[0], 3), np.nan)
     stance = np.zeros(v.shape[0], dtype=np.int8)
-    for ph in phases:
-        sl = slice(ph.start, ph.stop)
-        st_t, st_s = _pair(v[sl], ph.stance)
-        sw_t, sw_s = _pair(v[sl], ph.stance.other())
+    for seg in segments:
+        sl = slice(seg.start, seg.stop)
+        (st_t, st_s), (sw_t, sw_s) = stance_swing(_pair(v[sl], LegPair.INNER), _pair(v[sl], LegPair.OUTER), seg.stance)
         out[sl, 0] = 0.5 * (st_t + st_s)
         out[sl, 1] = sw_t
         out[sl, 2] = sw_s
-        stance[sl] = int(ph.stance)
+        stance[sl] = int(seg.stance)
     return out, stance
 
 
@@ -284,7 +285,7 @@ class PlanarKinematics:
 
     ``q``, ``dq``, ``ddq``: (n, 5) link angles and derivatives (rad, rad/s, rad/s^2) in
     :data:`kw_mocap_node.planar.LINKS` order; ``model_q`` etc.: (n, 3) the model's angles of
-    each frame's phase; ``stance``: (n,) LegPair value per frame.
+    each frame's segment; ``stance``: (n,) LegPair value per frame.
     """
 
     time: np.ndarray
@@ -296,7 +297,7 @@ class PlanarKinematics:
     model_dq: np.ndarray
     model_ddq: np.ndarray
     stance: np.ndarray
-    phases: list[Phase]
+    segments: list[Segment]
     events: list[GaitEvent]
     plane_rotation: float
     rate: float
@@ -308,9 +309,9 @@ class PlanarKinematics:
     def __len__(self) -> int:
         return int(self.time.shape[0])
 
-    def swing_phases(self, min_frames: int = 5) -> list[Phase]:
-        """The knee-unlocked phases of at least ``min_frames`` frames."""
-        return [p for p in self.phases if p.kind == UNLOCKED and p.frames >= min_frames]
+    def swing_segments(self, min_frames: int = 5) -> list[Segment]:
+        """The knee-unlocked segments (swing phases) of at least ``min_frames`` frames."""
+        return [p for p in self.segments if p.kind == UNLOCKED and p.frames >= min_frames]
 
 
 def planar_kinematics(
@@ -321,18 +322,18 @@ def planar_kinematics(
     bend_tol: float = 0.05,
     initial_stance: LegPair | None = None,
 ) -> PlanarKinematics:
-    """Phases, events and filtered derivatives of projected data (see the module docstring)."""
-    phases, events = detect_phases(planar, slope, lock_tol, bend_tol, initial_stance)
+    """Segments, events and filtered derivatives of projected data (see the module docstring)."""
+    segments, events = detect_segments(planar, slope, lock_tol, bend_tol, initial_stance)
     after_hole = np.flatnonzero(np.diff(planar.frame) > 1) + 1
     holes = [(int(planar.frame[i - 1]) + 1, int(planar.frame[i]) - 1) for i in after_hole]
     breaks = [e.index for e in events] + after_hole.tolist()
     dq, ddq = differentiate(planar.q, planar.rate, cutoff, breaks)
-    mq, stance = model_angles(planar, phases)
-    mdq, _ = model_angles(planar, phases, dq)
-    mddq, _ = model_angles(planar, phases, ddq)
+    mq, stance = model_angles(planar, segments)
+    mdq, _ = model_angles(planar, segments, dq)
+    mddq, _ = model_angles(planar, segments, ddq)
     return PlanarKinematics(
         time=planar.time, frame=planar.frame, q=planar.q, dq=dq, ddq=ddq,
-        model_q=mq, model_dq=mdq, model_ddq=mddq, stance=stance, phases=phases, events=events,
+        model_q=mq, model_dq=mdq, model_ddq=mddq, stance=stance, segments=segments, events=events,
         plane_rotation=planar.plane_rotation, rate=planar.rate, source=planar.source, cutoff=cutoff,
         holes=holes,
     )

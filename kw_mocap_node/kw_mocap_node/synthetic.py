@@ -137,12 +137,15 @@ class SimulatedWalk:
 
     def pair_angles(self) -> tuple[np.ndarray, np.ndarray]:
         """(inner, outer): (n, 2) thigh and shank angles of each pair."""
-        from kw_contract.joints import LegPair
+        from kw_contract.joints import LegPair, inner_outer
 
         st = np.column_stack([self.q[:, 0], self.q[:, 0]])
         sw = self.q[:, 1:3]
-        inner_stands = (self.stance == int(LegPair.INNER))[:, None]
-        return np.where(inner_stands, st, sw), np.where(inner_stands, sw, st)
+        inner, outer = np.empty_like(sw), np.empty_like(sw)
+        for pair in LegPair:
+            rows = self.stance == int(pair)
+            inner[rows], outer[rows] = inner_outer(st[rows], sw[rows], pair)
+        return inner, outer
 
 
 def thesis_fixed_point() -> np.ndarray:

@@ -197,7 +197,7 @@ def test_swing_comparison_starts_a_seemingly_hyperextended_knee_straight(tmp_pat
     path = tmp_path / "walk.csv"
     write_synthetic_csv(path, rate=200.0, duration=1.0)
     kin = load_trial(str(path), cutoff=None).kin
-    start = kin.swing_phases()[0].start
+    start = kin.swing_segments()[0].start
     kin.model_q[start, 2] = kin.model_q[start, 1] + 1e-5  # as marker noise may show it
     cmp = compare_swing(kin, 0, P)
     assert (cmp.rms < 1e-3).all()

@@ -9,7 +9,7 @@ import pytest
 from kw_contract.joints import LegPair
 from kw_mocap_node.kinematics import (
     HEEL_STRIKE,
-    KNEE_LOCK,
+    KNEE_STRIKE,
     differentiate,
     lowpass,
     resample,
@@ -82,21 +82,21 @@ def test_events_and_model_angles_match_the_simulation(trial: tuple[Path, object]
     kin = load_trial(str(path), cutoff=None).kin
     assert kin.plane_rotation == pytest.approx(0.2822, abs=1e-8)
     sim_events = [(t, k) for t, k in walk.events]
-    assert [e.kind for e in kin.events] == [KNEE_LOCK if k == "knee_strike" else HEEL_STRIKE for _, k in sim_events]
+    assert [e.kind for e in kin.events] == [KNEE_STRIKE if k == "knee_strike" else HEEL_STRIKE for _, k in sim_events]
     for ev, (ts, _) in zip(kin.events, sim_events):
-        # The knee lock is seen when the flexion falls below lock_tol, slightly before the
+        # The knee strike is seen when the flexion falls below lock_tol, slightly before the
         # collision; the heel strike is interpolated at the crossing.
         assert abs(ev.time - ts) < 2.5 / kin.rate
-        assert kin.time[ev.index - 1] < ts + 1e-9 or ev.kind == KNEE_LOCK
-    assert kin.phases[0].stance is LegPair.INNER
-    assert kin.phases[2].stance is LegPair.OUTER
+        assert kin.time[ev.index - 1] < ts + 1e-9 or ev.kind == KNEE_STRIKE
+    assert kin.segments[0].stance is LegPair.INNER
+    assert kin.segments[2].stance is LegPair.OUTER
     # Model angles of the swing phases equal the simulated ones (CSV resolution 1e-9 m).
-    for ph in kin.swing_phases():
-        sl = slice(ph.start, ph.stop)
+    for seg in kin.swing_segments():
+        sl = slice(seg.start, seg.stop)
         np.testing.assert_allclose(kin.model_q[sl], walk.q[sl], atol=1e-7)
         assert (kin.stance[sl] == walk.stance[sl]).all()
         # Unfiltered central differences inside the phase: O(h^2) of the true rates.
-        inner = slice(ph.start + 2, ph.stop - 2)
+        inner = slice(seg.start + 2, seg.stop - 2)
         np.testing.assert_allclose(kin.model_dq[inner], walk.dq[inner], atol=5e-3)
         np.testing.assert_allclose(kin.model_ddq[inner], walk.ddq[inner], atol=0.2)
 
