@@ -1,7 +1,7 @@
 """``kw_estimate``: estimate the walker's parameters from a Vicon export, or write a synthetic one.
 
     kw_estimate estimate TRIAL.csv|TRIAL.c3d [--map MAP.yaml] [--method llse|bounded|weak] [--ms 0.1] [--b1 0.25]
-                [--cutoff 10] [--margin 0.02] [--phases 0,1] [--slope 0.0504] [--compare PNG]
+                [--cutoff 10] [--margin 0.02] [--phases 0,1] [--slope SLOPE] [--compare PNG]
     kw_estimate synth OUT.csv [--rate 100] [--duration 3] [--noise 0] [--gap-rate 0] [--seed 0]
 
 The trial's report (the gaps of each marker, frame numbers absent from the file, a dropped
@@ -17,7 +17,7 @@ import sys
 from typing import Sequence
 
 from kw_mocap_node.estimation import METHODS, THESIS_FIXED_B1, THESIS_FIXED_MS, compare_swing, estimate, swing_samples
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, DEFAULT_SLOPE
 from kw_mocap_node.planar import SkeletonMapError
 from kw_mocap_node.synthetic import write_synthetic_csv
 from kw_mocap_node.trial import add_reader_options, load_trial, reader_options
@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF_HZ, help="low-pass cutoff, Hz (0: no filter)")
     e.add_argument("--margin", type=float, default=0.02, help="seconds left out at both ends of each swing phase")
     e.add_argument("--phases", help="comma-separated swing-phase indices (default: all)")
-    e.add_argument("--slope", type=float, default=0.0504, help="ramp angle, rad (heel-strike detection)")
+    e.add_argument("--slope", type=float, default=DEFAULT_SLOPE,
+                   help="ramp angle, rad (heel-strike detection; default: the model's default preset's, %(default)s)")
     e.add_argument("--compare", metavar="PNG", help="also simulate the first chosen swing phase and plot it (Fig. 4-12)")
     s = sub.add_parser("synth", help="write a synthetic Vicon CSV of a simulated walk")
     s.add_argument("out")

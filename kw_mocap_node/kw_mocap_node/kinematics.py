@@ -31,10 +31,14 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from kw_contract.joints import LegPair, stance_swing
+from kw_walker import PRESETS
 from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
 DEFAULT_CUTOFF_HZ = 10.0
 """The thesis's low-pass cutoff (section 4.3)."""
+
+DEFAULT_SLOPE: float = PRESETS["default"].slope
+"""The ramp angle (rad) the heel-strike detection assumes unless told: the model's default preset's."""
 
 KNEE_STRIKE = "knee_strike"
 HEEL_STRIKE = "heel_strike"
@@ -192,7 +196,7 @@ def _crossing_time(t: np.ndarray, y: np.ndarray, k: int, level: float) -> float:
 
 def detect_segments(
     planar: PlanarData,
-    slope: float = 0.0504,
+    slope: float = DEFAULT_SLOPE,
     lock_tol: float = 0.01,
     bend_tol: float = 0.05,
     initial_stance: LegPair | None = None,
@@ -317,7 +321,7 @@ class PlanarKinematics:
 def planar_kinematics(
     planar: PlanarData,
     cutoff: float | None = DEFAULT_CUTOFF_HZ,
-    slope: float = 0.0504,
+    slope: float = DEFAULT_SLOPE,
     lock_tol: float = 0.01,
     bend_tol: float = 0.05,
     initial_stance: LegPair | None = None,

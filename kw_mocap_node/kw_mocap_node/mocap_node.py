@@ -39,7 +39,7 @@ from kw_contract import topics
 from kw_contract.node_support import NodeFinished, Param, add_parameter_callbacks, declare_all, spin_node
 from kw_contract.qos import qos
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, DEFAULT_SLOPE
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, load_skeleton_map
 from kw_mocap_node.trial import Trial, load_trial, resolve_map, without_defaults
 from kw_mocap_node.vicon import ViconFormatError
@@ -65,6 +65,8 @@ PARAMETERS = (
     Param("skeleton_map", "", "skeleton map YAML (empty: the default marker layout)"),
     Param("cutoff", DEFAULT_CUTOFF_HZ, "low-pass cutoff of the derivatives of files loaded from then on, Hz (0: none)",
           limits=(0.0, 1e6)),
+    Param("slope", DEFAULT_SLOPE, "ramp angle of the trial, rad, for the heel-strike detection of files loaded from "
+          "then on (default: the model's default preset's; kw_estimate's --slope)", limits=(0.0, 0.5)),
     Param("loop", False, "start the file again at its end"),
     Param("allow_nonfinite", False, "read inf and nan words in a CSV's data as values (default: refuse the file)"),
     Param("drop_truncated_row", False, "drop a truncated last row of a CSV (a file cut off mid-write) instead of "
@@ -112,11 +114,11 @@ class MocapNode(Node):
 
     # --- parameters ---------------------------------------------------------------------------
 
-    def _load(self, path: str, smap: SkeletonMap, cutoff: float) -> Trial:
+    def _load(self, path: str, smap: SkeletonMap, cutoff: float, slope: float) -> Trial:
         """Read, fit and differentiate a file with the reader options in effect (raises LOAD_ERRORS)."""
         options = without_defaults(allow_nonfinite=self.get_parameter("allow_nonfinite").value,
                                    drop_truncated_last_row=self.get_parameter("drop_truncated_row").value)
-        trial = load_trial(path, smap, cutoff=cutoff or None, **options)
+        trial = load_trial(path, smap, cutoff=cutoff or None, slope=slope, **options)
         if len(trial.kin) == 0:
             raise ValueError(f"{path}: no frames")
         return trial
@@ -130,14 +132,18 @@ class MocapNode(Node):
             if p.name in ("rate_factor", "cutoff"):
                 if not isinstance(v, float) or not math.isfinite(v) or v < 0:
                     reason = f"parameter {p.name}: expected a finite number >= 0, got {v!r}"
+            elif p.name == "slope":
+                if not isinstance(v, float) or not 0.0 <= v <= 0.5:
+                    reason = f"parameter slope: expected a ramp angle in [0, 0.5] rad, got {v!r}"
             elif p.name == "file" and v and not os.path.isfile(v):
                 reason = f"parameter file: {v!r} is not a readable file"
             elif p.name == "file" and v:
-                # The map and cutoff of this same call count; otherwise the ones in effect.
+                # The map, cutoff and slope of this same call count; otherwise the ones in effect.
                 given = {q.name: q.value for q in params}
                 try:
                     smap = resolve_map(given["skeleton_map"]) if "skeleton_map" in given else self._smap
-                    self._checked = self._load(v, smap, given.get("cutoff", self.get_parameter("cutoff").value))
+                    self._checked = self._load(v, smap, given.get("cutoff", self.get_parameter("cutoff").value),
+                                               given.get("slope", self.get_parameter("slope").value))
                 except LOAD_ERRORS as exc:
                     reason = f"parameter file: cannot replay {v}: {exc}"
             elif p.name == "watch_folder" and v and not os.path.isdir(v):
@@ -177,7 +183,8 @@ class MocapNode(Node):
             trial = item
         else:
             try:
-                trial = self._load(item, self._smap, self.get_parameter("cutoff").value)
+                trial = self._load(item, self._smap, self.get_parameter("cutoff").value,
+                                   self.get_parameter("slope").value)
             except LOAD_ERRORS as exc:
                 self._failed(item, exc)
                 return

@@ -14,7 +14,7 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, PlanarKinematics, planar_kinematics
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, DEFAULT_SLOPE, PlanarKinematics, planar_kinematics
 from kw_mocap_node.planar import SkeletonMap, default_skeleton_map, load_skeleton_map, project
 from kw_mocap_node.vicon import ViconFile, missing_frames, read_capture
 
@@ -96,10 +96,11 @@ def load_trial(
     path: str | os.PathLike[str],
     skeleton_map: SkeletonMap | str | os.PathLike[str] | None = None,
     cutoff: float | None = DEFAULT_CUTOFF_HZ,
-    slope: float = 0.0504,
+    slope: float = DEFAULT_SLOPE,
     **reader_options: Any,
 ) -> Trial:
-    """Read, fit, project and differentiate one capture file.
+    """Read, fit, project and differentiate one capture file; ``slope`` (rad) is the ramp angle
+    the heel-strike detection assumes (:func:`kw_mocap_node.kinematics.detect_segments`).
 
     ``reader_options`` go to the reader (:func:`kw_mocap_node.vicon.read_capture`). Raises
     ViconFormatError (the file), SkeletonMapError (the map, or a map that does not fit the
@@ -112,7 +113,7 @@ def trial_from_capture(
     capture: ViconFile,
     skeleton_map: SkeletonMap | str | os.PathLike[str] | None = None,
     cutoff: float | None = DEFAULT_CUTOFF_HZ,
-    slope: float = 0.0504,
+    slope: float = DEFAULT_SLOPE,
 ) -> Trial:
     """Fit, project and differentiate a file already read (see :func:`load_trial`)."""
     kin = planar_kinematics(project(capture, resolve_map(skeleton_map)), cutoff=cutoff, slope=slope)
