@@ -146,13 +146,13 @@ class EmulatorLink(ABC):
 class SerialPtyLink(EmulatorLink):
     """A pty pair: the board writes the master, the adapter opens the slave (:attr:`port`).
 
-    With ``link_path`` the slave is reached through a symbolic link at that path, which lets
+    With ``port_link`` the slave is reached through a symbolic link at that path (the port link), which lets
     :meth:`unplug` / :meth:`replug` make the port disappear and come back under the same name
     (a new pty each time, as a USB adapter that is pulled out and plugged in again).
     """
 
-    def __init__(self, link_path: Optional[str] = None) -> None:
-        self.link_path = link_path
+    def __init__(self, port_link: Optional[str] = None) -> None:
+        self.port_link = port_link
         self.decoder = serial_frames.SerialDecoder()
         self._lock = threading.Lock()
         self._master: Optional[int] = None
@@ -163,7 +163,7 @@ class SerialPtyLink(EmulatorLink):
     @property
     def port(self) -> str:
         """The path the adapter opens."""
-        return self.link_path or self.slave_path
+        return self.port_link or self.slave_path
 
     @property
     def plugged(self) -> bool:
@@ -180,19 +180,19 @@ class SerialPtyLink(EmulatorLink):
             os.set_blocking(master, False)
             self._master, self._slave = master, slave  # the slave stays open so the master never sees EIO
             self.slave_path = os.ttyname(slave)
-            if self.link_path:
-                tmp = f"{self.link_path}.new"
+            if self.port_link:
+                tmp = f"{self.port_link}.new"
                 if os.path.lexists(tmp):
                     os.unlink(tmp)
                 os.symlink(self.slave_path, tmp)
-                os.replace(tmp, self.link_path)
+                os.replace(tmp, self.port_link)
             self.decoder.clear()
 
     def unplug(self) -> None:
         """Close the pty pair and remove the link: the port is gone."""
         with self._lock:
-            if self.link_path and os.path.lexists(self.link_path):
-                os.unlink(self.link_path)
+            if self.port_link and os.path.lexists(self.port_link):
+                os.unlink(self.port_link)
             for fd in (self._master, self._slave):
                 if fd is not None:
                     os.close(fd)

@@ -5,7 +5,7 @@
     kw_bringup hil-can [--duration S]             the same over CAN (python-can's serial interface on a socat pty pair)
     kw_bringup mocap-replay FILE [--map MAP.yaml] replay a Vicon CSV or C3D file on /mocap/*, to its end
     kw_bringup robot-serial PORT                  the controller on the real robot's board, serial
-    kw_bringup robot-can INTERFACE                the controller on the real robot's board, CAN (socketcan)
+    kw_bringup robot-can CHANNEL                  the controller on the real robot's board, CAN (socketcan)
 
 Every node runs as its own process in one ROS domain (``--domain-id``, default: $ROS_DOMAIN_ID or
 0) with DDS discovery on this host (``--discovery SUBNET`` to reach other hosts). The script waits
@@ -161,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kw_bringup", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     parser.add_argument("profile", choices=PROFILES)
-    parser.add_argument("target", nargs="?", help="mocap-replay: the Vicon CSV or C3D file; robot-serial: the port; robot-can: the interface")
+    parser.add_argument("target", nargs="?", help="mocap-replay: the Vicon CSV or C3D file; robot-serial: the port (serial_port); "
+                        "robot-can: the socketcan channel (can_channel, e.g. can0)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many s (default: run until Ctrl-C)")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),
                         help="ROS_DOMAIN_ID of every node (default: $ROS_DOMAIN_ID or 0)")

@@ -14,7 +14,7 @@ from typing import Optional, Sequence
 from kw_contract import topics
 
 PROFILES = ("sim", "hil-serial", "hil-can", "mocap-replay", "robot-serial", "robot-can")
-# Profiles that need their target on the command line (a file, a port, an interface).
+# Profiles that need their target on the command line (a capture file, a port, a CAN channel).
 TARGETED_PROFILES = ("mocap-replay", "robot-serial", "robot-can")
 # Profiles in which the walker is simulated: their summary has the step period against the model's.
 WALKING_PROFILES = ("sim", "hil-serial", "hil-can")
@@ -93,9 +93,9 @@ def profile_stack(args: argparse.Namespace, run_dir: Path) -> Stack:
     if args.profile == "sim":
         return Stack([_sim(clutch=False)])
     if args.profile == "hil-serial":
-        port = str(run_dir / "board.pty")  # made by the emulator itself
-        return Stack([_emulator({"link": "serial", "port_link": port}),
-                      _controller({"board": "serial", "serial_port": port}), _sim(clutch=True)])
+        port_link = str(run_dir / "board.pty")  # made by the emulator itself; the controller's port
+        return Stack([_emulator({"link": "serial", "port_link": port_link}),
+                      _controller({"board": "serial", "serial_port": port_link}), _sim(clutch=True)])
     if args.profile == "hil-can":
         # python-can's 'serial' interface carries CAN frames over a serial line: here a pty pair.
         board_end, host_end = run_dir / "can_board.pty", run_dir / "can_host.pty"
