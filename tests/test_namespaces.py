@@ -42,7 +42,8 @@ class StackView:
         self.falls: list = []
         self.switch_sequences: list[int] = []
         self.controller: list = []
-        self._heel, self._fall = GaitEvent.HEEL_STRIKE, (GaitEvent.FALL, GaitEvent.SCUFF)
+        # A scuff is no fall here (the simulator ignores them, see below); a fall is.
+        self._heel, self._fall = GaitEvent.HEEL_STRIKE, (GaitEvent.FALL,)
         node = client.node
         for msg_type, topic, callback in ((JointState, topics.JOINT_STATES, self._on_joints),
                                           (GaitEvent, topics.WALKER_EVENTS, self._on_event),
