@@ -28,10 +28,11 @@ CONSOLE_SCRIPTS = {
 }
 # `colcon test` of every package in full takes about 110 s here (kw_walker 60 s, kw_controller_node
 # 24 s, kw_mocap_node 13 s, the other three 12 s), and the suite runs the same files anyway (the
-# testpaths of pytest.ini). Under colcon, the modules below (together about 75 s) are left out;
-# every other module of every package runs.
-COSTLY_MODULES = ("test_walker_basin", "test_walker_rough", "test_walker_sweep", "test_walker_derivation",
-                  "test_emulator_faults", "test_protocol", "test_boards", "test_fsm_property", "test_estimation")
+# testpaths of pytest.ini). What is checked here is that colcon finds and runs each package's
+# tests, so under colcon one quick module of each runs (a few seconds in all).
+QUICK_MODULES = {"kw_walker": "test_walker_params", "kw_contract": "test_codes or test_topics",
+                 "kw_sim_node": "test_urdf", "kw_controller_node": "test_acceptance", "kw_mocap_node": "test_planar",
+                 "kw_tools": "test_topic_format"}
 RESULT_LINE = re.compile(r"^build/(\w+)/pytest\.xml: (\d+) tests, (\d+) errors, (\d+) failures, (\d+) skipped$", re.M)
 
 
@@ -79,7 +80,7 @@ def test_colcon_build_of_the_workspace(workspace: Path, installed_env: dict[str,
 def test_colcon_test_runs_each_packages_tests(workspace: Path, ros_env: dict[str, str]):
     test = colcon(workspace, ros_env, "test", "--base-paths", str(REPO / "ros2_ws" / "src"),
                   "--build-base", "build", "--install-base", "install", "--executor", "sequential",
-                  "--pytest-args", "-k", "not (" + " or ".join(COSTLY_MODULES) + ")")
+                  "--pytest-args", "-k", " or ".join(QUICK_MODULES.values()))
     assert test.returncode == 0, test.stdout[-3000:] + test.stderr[-3000:]
     results = colcon(workspace, ros_env, "test-result", "--all", "--test-result-base", "build")
     counts = {m[1]: tuple(map(int, m.groups()[1:])) for m in RESULT_LINE.finditer(results.stdout)}
