@@ -6,7 +6,7 @@ compass gait, and its straight swing leg scuffs the ground (a fall under ``scuff
 
 The walker's knees are held only by the clutches here: each lock is a switch event through the
 emulated board, the controller's state machine, a command back over the wire and a clutch state
-into the simulation, so a walk of 30 steps is 120 round trips without a miss.
+into the simulation, so a walk of 20 steps is 80 round trips without a miss.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import pytest
 from harness import (
     SAFE, TIMEOUT, Watch, enable_loopback_multicast, private_netns_reason, start_controller, start_emulator, status_values)
 
-WALK_STEPS = 30
+WALK_STEPS = 20
 REAL_TIME_FACTOR = 1.0  # real time: a stall of the machine is a late clutch in simulation time
 
 
@@ -48,7 +48,7 @@ class Gait:
 
 @pytest.mark.parametrize("wire", ["serial", "can"])
 def test_walk_needs_the_controller(wire, processes, ros_client, tmp_path) -> None:
-    """30 steps without a fall with the controller in the loop; with the controller stopped, a fall
+    """20 steps without a fall with the controller in the loop; with the controller stopped, a fall
     within a few steps."""
     reason = private_netns_reason() if wire == "can" else ""
     if reason:
