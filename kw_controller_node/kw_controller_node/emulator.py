@@ -591,9 +591,9 @@ class BoardEmulator:
 
     def _interlocked(self, msg: ClutchCommandMsg) -> ClutchCommandMsg:
         """``msg`` as the interlock lets it through, judged on arrival (a slow actuator, as
-        ``clutch_delay`` makes it, does not age the landing)."""
-        with self._send_lock:  # the landings and the clutches as the sending side leaves them
-            applied = self.interlock.judge(msg, self.clutches, self.now_us())
+        ``clutch_delay`` makes it, does not age the landing). Called by the reader under the send
+        lock, so the landings and the clutches are as the other threads leave them."""
+        applied = self.interlock.judge(msg, self.clutches, self.now_us())
         if applied == msg.command:
             return msg
         self.stats.releases_refused += 1
