@@ -186,8 +186,9 @@ class _StartUpSigint:
 def spin_node(make: Callable[[], Node], name: str, args: Optional[list[str]] = None) -> int:
     """Create the node with ``make`` and spin it until SIGINT; return the process exit code.
 
-    0 after SIGINT (also while the node is being made) or an external shutdown; 2 when the node refused a start-up parameter, was
-    given a parameter it does not declare (:func:`check_overrides`), or could not open its wire
+    0 after SIGINT (also while the node is being made) or an external shutdown; 2 when the node
+    refused a start-up parameter, was given a parameter it does not declare
+    (:func:`check_overrides`), or could not open its wire
     (the reason is printed on stderr, naming the parameter); the code of a :class:`NodeFinished`
     that a callback raised. ``node.close()`` is called if it exists.
     """
