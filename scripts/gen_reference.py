@@ -1,26 +1,31 @@
 """Write docs/reference.md: every node's parameters and every command-line tool's options,
 taken from the code itself (the nodes' parameter tables and the tools' argument parsers), so the
-reference cannot drift from what the programs accept. A test fails when the file is stale.
+reference cannot drift from what the programs accept; and docs/foxglove/kw_walker.json, the
+Foxglove layout (kw_tools.foxglove_layout: the topic and joint names of kw_contract). A test
+fails when either file is stale.
 
-    scripts/kw python scripts/gen_reference.py          rewrite docs/reference.md
-    scripts/kw python scripts/gen_reference.py --check  exit 1 if it is stale
+    scripts/kw python scripts/gen_reference.py          rewrite both files
+    scripts/kw python scripts/gen_reference.py --check  exit 1 if one is stale
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "docs" / "reference.md"
+LAYOUT = ROOT / "docs" / "foxglove" / "kw_walker.json"
 
 NODES = [  # (console script, module with PARAMETERS)
     ("kw_sim_node", "kw_sim_node.sim_node"),
     ("kw_controller_node", "kw_controller_node.controller_node"),
     ("kw_board_emulator", "kw_controller_node.emulator_node"),
     ("kw_mocap_node", "kw_mocap_node.mocap_node"),
+    ("kw_foxglove", "kw_tools.foxglove_node"),
 ]
 TOOLS = [  # (command, module with build_parser)
     ("kw_walker", "kw_walker.cli"),
@@ -86,19 +91,30 @@ def render() -> str:
     return head + nodes + "\n## Command-line tools\n\n" + tools
 
 
+def render_layout() -> str:
+    """The Foxglove layout file."""
+    from kw_tools.foxglove_layout import layout
+
+    return json.dumps(layout(), indent=2) + "\n"
+
+
 def main() -> int:
-    """Rewrite the reference, or check it with --check."""
+    """Rewrite the generated files, or check them with --check."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--check", action="store_true", help="exit 1 if docs/reference.md is stale")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a generated file is stale")
     args = parser.parse_args()
-    text = render()
+    outputs = {REFERENCE: render(), LAYOUT: render_layout()}
     if args.check:
-        if not REFERENCE.exists() or REFERENCE.read_text() != text:
-            print("docs/reference.md is stale: run scripts/kw python scripts/gen_reference.py", file=sys.stderr)
+        stale = [str(path.relative_to(ROOT)) for path, text in outputs.items()
+                 if not path.exists() or path.read_text() != text]
+        if stale:
+            print(f"{', '.join(stale)} stale: run scripts/kw python scripts/gen_reference.py", file=sys.stderr)
             return 1
         return 0
-    REFERENCE.write_text(text)
-    print(f"wrote {REFERENCE.relative_to(ROOT)}")
+    for path, text in outputs.items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        print(f"wrote {path.relative_to(ROOT)}")
     return 0
 
 

@@ -24,6 +24,7 @@ setup(
             "kw_record = kw_tools.record:main",
             "kw_play = kw_tools.play:main",
             "kw_bringup = kw_tools.bringup:main",
+            "kw_foxglove = kw_tools.foxglove_node:main",
         ],
     },
 )

@@ -6,6 +6,7 @@
     kw_bringup mocap-replay FILE [--map MAP.yaml] replay a Vicon CSV or C3D file on /mocap/*, to its end
     kw_bringup robot-serial PORT                  the controller on the real robot's board, serial
     kw_bringup robot-can CHANNEL                  the controller on the real robot's board, CAN (socketcan)
+    kw_bringup PROFILE [TARGET] --foxglove [PORT] any of them, live in Foxglove (kw_foxglove, ws://127.0.0.1:8765)
 
 Every node runs as its own process in one ROS domain (``--domain-id``, default: $ROS_DOMAIN_ID or
 0) with DDS discovery on this host (``--discovery SUBNET`` to reach other hosts). The script waits
@@ -35,6 +36,7 @@ from typing import Optional, Sequence
 
 from kw_contract import topics
 from kw_mocap_node.trial import add_reader_options
+from kw_tools.live import DEFAULT_PORT as DEFAULT_FOXGLOVE_PORT
 from kw_tools.monitor import Monitor
 from kw_tools.profiles import (ARMED_PROFILES, PROFILES, TARGETED_PROFILES, BringupError, NodeSpec,
                                apply_extra_parameters, profile_stack)
@@ -89,11 +91,15 @@ def run(args: argparse.Namespace) -> int:
             proc = Process(spec, env, log_dir)
             processes.append(proc)
             print(f"[bringup] started {spec.name}: {' '.join(spec.argv())}", flush=True)
+            if spec.name == "kw_foxglove":
+                print(f"[bringup] live view: in Foxglove, open ws://127.0.0.1:{args.foxglove} and import the layout "
+                      "docs/foxglove/kw_walker.json", flush=True)
             if spec.ready_topic is not None:
                 deadline = time.monotonic() + args.timeout
                 while not monitor.has_publisher(spec.ready_topic):
-                    if not proc.alive():
-                        raise BringupError(proc.ended("exited while starting"))
+                    for started in processes:  # this node, or one started before it (a port in use)
+                        if not started.alive():
+                            raise BringupError(started.ended("exited while starting"))
                     if time.monotonic() > deadline:
                         raise BringupError(f"{spec.name} did not come up: no {topics.resolve(spec.ready_topic)} "
                                            f"within {args.timeout:g} s; see {proc.log_path}")
@@ -158,6 +164,17 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+def _port(text: str) -> int:
+    """A TCP port of the command line; argparse's error names the option and the value."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a TCP port, 1..65535")
+    return port
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of kw_bringup."""
     parser = argparse.ArgumentParser(prog="kw_bringup", description=__doc__.split("\n\n")[0],
@@ -172,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="ROS_AUTOMATIC_DISCOVERY_RANGE of every node (default LOCALHOST)")
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="an extra node parameter, e.g. kw_sim_node:real_time_factor:=2.0 (repeatable)")
+    parser.add_argument("--foxglove", nargs="?", type=_port, const=DEFAULT_FOXGLOVE_PORT, default=None, metavar="PORT",
+                        help=f"serve every topic live to Foxglove (kw_foxglove) on ws://127.0.0.1:PORT "
+                             f"(default {DEFAULT_FOXGLOVE_PORT}); its parameters with --param kw_foxglove:NAME:=VALUE")
     parser.add_argument("--no-record", action="store_true", help="do not record the topics")
     parser.add_argument("--no-animation", action="store_true",
                         help="walking profiles: leave the walk's animation (walk.gif) out of the run folder")

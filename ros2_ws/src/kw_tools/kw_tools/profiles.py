@@ -87,9 +87,22 @@ def _mocap_replay(args: argparse.Namespace) -> NodeSpec:
                     streams=(topics.MOCAP_PLANAR.name, topics.MOCAP_JOINT_STATES.name))
 
 
+def _foxglove(port: int) -> NodeSpec:
+    # It publishes nothing of its own: nothing to wait for; a port in use ends the bringup.
+    return NodeSpec("kw_foxglove", ["kw_foxglove"], None, {"port": str(port)})
+
+
 def profile_stack(args: argparse.Namespace, run_dir: Path) -> Stack:
-    """The stack of ``args.profile`` (its target and reader options in ``args``); the serial
-    lines it makes are links in ``run_dir``. BringupError for a target that is not there."""
+    """The stack of ``args.profile`` (its target and reader options in ``args``), with the live
+    view first if ``args.foxglove`` names its port (so that it shows the stack from its start);
+    the serial lines it makes are links in ``run_dir``. BringupError for a target that is not there."""
+    stack = _profile_stack(args, run_dir)
+    if args.foxglove is not None:
+        stack.nodes.insert(0, _foxglove(args.foxglove))
+    return stack
+
+
+def _profile_stack(args: argparse.Namespace, run_dir: Path) -> Stack:
     if args.profile == "sim":
         return Stack([_sim(clutch=False)])
     if args.profile == "hil-serial":
