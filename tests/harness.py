@@ -61,6 +61,7 @@ NODE_MODULES = {  # each node's console script -> the module with its PARAMETERS
     "kw_board_emulator": "kw_controller_node.emulator_node",
     "kw_controller_node": "kw_controller_node.controller_node",
     "kw_mocap_node": "kw_mocap_node.mocap_node",
+    "kw_foxglove": "kw_tools.foxglove_node",
 }
 
 

@@ -40,7 +40,7 @@ def parameter_problems(spec: NodeSpec) -> list[str]:
     return problems
 
 
-def _args(profile: str, tmp_path: Path) -> argparse.Namespace:
+def _args(profile: str, tmp_path: Path, *options: str) -> argparse.Namespace:
     argv = [profile]
     if profile == "mocap-replay":
         (tmp_path / TARGETS[profile]).write_text("")
@@ -48,7 +48,7 @@ def _args(profile: str, tmp_path: Path) -> argparse.Namespace:
         argv += [str(tmp_path / TARGETS[profile]), "--map", str(tmp_path / "map.yaml")]
     elif profile in TARGETS:
         argv.append(TARGETS[profile])
-    return build_parser().parse_args(argv)
+    return build_parser().parse_args(argv + list(options))
 
 
 @pytest.mark.parametrize("profile", PROFILES)
@@ -58,6 +58,22 @@ def test_a_profile_passes_only_parameters_its_nodes_declare(profile, tmp_path):
     assert [problem for spec in stack.nodes for problem in parameter_problems(spec)] == []
     # Every profile passes parameters: the check above judged something.
     assert any(spec.parameters for spec in stack.nodes) or profile == "sim"
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("option, port", [(["--foxglove"], 8765), (["--foxglove", "9090"], 9090)])
+def test_the_live_view_starts_first_beside_any_profile_on_its_port(profile, option, port, tmp_path):
+    alone = profile_stack(_args(profile, tmp_path), tmp_path)
+    stack = profile_stack(_args(profile, tmp_path, *option), tmp_path)
+    assert [spec.name for spec in stack.nodes] == ["kw_foxglove"] + [spec.name for spec in alone.nodes]
+    assert stack.nodes[0].parameters == {"port": str(port)} and parameter_problems(stack.nodes[0]) == []
+
+
+@pytest.mark.parametrize("port", ["0", "65536", "http"])
+def test_a_live_view_port_out_of_range_is_refused_naming_it(port, capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["sim", "--foxglove", port])
+    assert f"argument --foxglove: {port!r}: expected a TCP port, 1..65535" in capsys.readouterr().err
 
 
 def test_the_check_catches_a_misspelt_name_a_wrong_type_and_a_wrong_choice():
