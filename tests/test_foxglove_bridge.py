@@ -146,6 +146,16 @@ def stamp_ns(stamp: Any) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def set_parameter(ros_client, name: str, value: Any):
+    """Set one of the bridge's parameters through its parameter service: the SetParametersResult."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = ros_client.node.create_client(SetParameters, "/kw_foxglove/set_parameters")
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    return ros_client.call(client, request).results[0]
+
+
 def layout_topics(data: dict) -> set[str]:
     """Every topic a Foxglove layout's panels name: plot and state paths, raw messages, the 3D
     view's topics and its URDF layers' topics."""
@@ -271,6 +281,14 @@ def test_a_viewer_watches_the_stack_through_the_bridge(processes, ros_client):
         layout = json.loads((REPO / "docs" / "foxglove" / "kw_walker.json").read_text())
         served = {c["topic"] for c in viewer.advertised.values()}
         assert layout_topics(layout) - served == {"/walker/markers"}
+
+        # The patterns change while it runs: /clock, excluded now, is withdrawn; a relative pattern is refused.
+        clock = viewer.channel("/clock")["id"]
+        assert set_parameter(ros_client, "exclude", "/walker/state,/board/*,/clock").successful
+        ros_client.spin_until(lambda: clock in viewer.unadvertised, TIMEOUT, "/clock withdrawn")
+        refused = set_parameter(ros_client, "include", "joint_states")
+        assert not refused.successful and "pattern 'joint_states' must start with '/'" in refused.reason
+        assert viewer.channel("/joint_states") is not None
 
         # The last viewer of a topic gone, the bridge's subscription goes too.
         viewer.unsubscribe(joints)

@@ -17,6 +17,7 @@ NODES = {
     "kw_controller_node": (["-p", "board:=sim"], "serial_prot:=/dev/x", "serial_port", ("debounce", "0.01", 0.01)),
     "kw_board_emulator": ([], "lattency:=0.001", "latency", ("seed", "7", 7)),
     "kw_mocap_node": ([], "rate_facto:=3.0", "rate_factor", ("rate_factor", "3.0", 3.0)),
+    "kw_foxglove": (["-p", "port:=0"], "exclud:=/clock", "exclude", ("refresh_period", "0.2", 0.2)),
 }
 
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>kw_tools</name>
   <version>0.1.0</version>
-  <description>Tools of the kneed walker stack that belong to no single node: topic introspection (kw_topic), rosbag2 recording and playback (kw_record, kw_play) and the launch-free bringup.</description>
+  <description>Tools of the kneed walker stack that belong to no single node: topic introspection (kw_topic), rosbag2 recording and playback (kw_record, kw_play), the launch-free bringup, and the live view in Foxglove (kw_foxglove).</description>
   <maintainer email="maintainers@kneed-walker.invalid">Kneed walker maintainers</maintainer>
   <license>Apache-2.0</license>
 

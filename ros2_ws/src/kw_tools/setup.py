@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
-    description="Topic introspection, rosbag2 recording and playback, and bringup for the kneed walker stack.",
+    description="Topic introspection, rosbag2 recording and playback, bringup and the Foxglove live view for the kneed walker stack.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -86,6 +86,7 @@ class _Viewers:
     (the server calls it on its own threads)."""
 
     def __init__(self, put: Callable[[tuple[str, int]], None]) -> None:
+        """Hand each event, ``(kind, channel id)``, to ``put``."""
         self._put = put
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
