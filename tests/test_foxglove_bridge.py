@@ -302,15 +302,23 @@ def test_a_viewer_watches_the_stack_through_the_bridge(processes, ros_client):
     sim.stop_and_check()
 
 
-def test_a_port_in_use_or_a_relative_pattern_is_refused_at_start_with_the_reason(processes):
+def test_a_port_in_use_or_a_relative_pattern_is_refused_at_start_with_the_reason(processes, tmp_path):
     with socket.socket() as holder:
         holder.bind(("127.0.0.1", 0))
         holder.listen()
         port = holder.getsockname()[1]
         done = processes.run("kw_foxglove", "--ros-args", "-p", f"port:={port}", timeout=60)
-    assert done.returncode == 2, done
-    assert f"kw_foxglove: refused to start: parameters host, port: cannot serve on ws://127.0.0.1:{port}" in done.stderr
-    assert "Address already in use" in done.stderr and f"is another server on port {port}?" in done.stderr
+        refusal = f"kw_foxglove: refused to start: parameters host, port: cannot serve on ws://127.0.0.1:{port}"
+        assert done.returncode == 2, done
+        assert refusal in done.stderr
+        assert "Address already in use" in done.stderr and f"is another server on port {port}?" in done.stderr
+        # Beside a stack, the bringup ends at once (not at --duration's end), naming the bridge and why.
+        run_dir = tmp_path / "run"
+        begun = time.monotonic()
+        bringup = processes.run("kw_bringup", "sim", "--foxglove", str(port), "--duration", "60", "--no-record",
+                                "--no-animation", "--run-dir", str(run_dir), timeout=120)
+    assert bringup.returncode == 1 and time.monotonic() - begun < 60, bringup
+    assert "kw_foxglove exited while starting (exit code 2)" in bringup.stderr and refusal in bringup.stderr
     done = processes.run("kw_foxglove", "--ros-args", "-p", "port:=0", "-p", "include:=/clock,joint_states", timeout=60)
     assert done.returncode == 2, done
     assert "parameter include: pattern 'joint_states' must start with '/'" in done.stderr
