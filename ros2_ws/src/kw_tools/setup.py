@@ -16,11 +16,15 @@ setup(
     zip_safe=True,
     maintainer="Kneed walker maintainers",
     maintainer_email="maintainers@kneed-walker.invalid",
-    description="Topic introspection, rosbag2 recording and playback, and bringup for the kneed walker stack.",
+    description="ros2cli's verbs (topics, nodes, services, parameters, interfaces), rosbag2 recording and playback, and bringup for the kneed walker stack.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "kw_topic = kw_tools.topic:main",
+            "kw_node = kw_tools.node:main",
+            "kw_service = kw_tools.service:main",
+            "kw_param = kw_tools.param:main",
+            "kw_interface = kw_tools.interface:main",
             "kw_record = kw_tools.record:main",
             "kw_play = kw_tools.play:main",
             "kw_bringup = kw_tools.bringup:main",

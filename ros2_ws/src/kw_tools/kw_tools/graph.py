@@ -1,13 +1,17 @@
-"""The ROS graph as the command-line tools see it: a hidden node, topic types, matching QoS,
-and QoS profiles in the YAML layout rosbag2 keeps them in."""
+"""The ROS graph as the command-line tools see it: a hidden node, discovery that has settled,
+topic, service and node names, service calls, matching QoS, and QoS profiles in the YAML layout
+rosbag2 keeps them in; and the frame every command-line tool runs in (:func:`run_tool`)."""
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
+import sys
 import time
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.duration import Duration, Infinite
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -17,6 +21,103 @@ from rclpy.signals import SignalHandlerOptions
 
 class GraphError(RuntimeError):
     """The graph does not hold what a tool was asked about (a topic that is not there)."""
+
+
+def run_tool(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse ``argv`` and run the chosen subcommand (``args.handler(node, args)``) with a hidden
+    node: exit code 0 on Ctrl-C, 1 with one line naming what was wrong (never a traceback) when
+    the graph or an interface, a value or a file is not what was asked for."""
+    from kw_tools.interfaces import InterfaceError  # the pure module; imported here to keep one frame
+
+    args = parser.parse_args(argv)
+    try:
+        with tool_node(prog) as node:
+            return args.handler(node, args)
+    except (GraphError, InterfaceError, OSError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+
+
+# A listing waits for discovery (ros2cli has its daemon for that): at least --spin-time, then
+# until what it lists has not changed for GRAPH_QUIET_TIME, at most GRAPH_MAX_WAIT in all.
+# Measured here: a new participant sees an existing publisher within 0.1 s most of the time,
+# but after 1-3 s in about one start out of four (Fast DDS on loopback, with or without SHM).
+GRAPH_QUIET_TIME = 1.0
+GRAPH_MAX_WAIT = 8.0
+
+
+def settled(probe: Callable[[], Any], min_wait: float) -> Any:
+    """The value of ``probe`` once discovery has settled: unchanged for ``GRAPH_QUIET_TIME``."""
+    start = time.monotonic()
+    value, since = probe(), start
+    while True:
+        time.sleep(0.05)
+        now = time.monotonic()
+        current = probe()
+        if current != value:
+            value, since = current, now
+        if now - start >= GRAPH_MAX_WAIT or (now - start >= min_wait and now - since >= GRAPH_QUIET_TIME):
+            return value
+
+
+def add_spin_time(parser: argparse.ArgumentParser) -> None:
+    """The ``--spin-time`` option of every subcommand that reads the graph."""
+    parser.add_argument("--spin-time", type=float, default=2.0, help="s to wait for discovery (default 2)")
+
+
+def full_name(namespace: str, name: str) -> str:
+    """A node's fully qualified name from its namespace and name."""
+    return namespace.rstrip("/") + "/" + name
+
+
+def node_names(node: Node, include_hidden: bool = False) -> list[str]:
+    """The full names of the graph's nodes, sorted; hidden ones (a name starting with '_') only
+    if asked."""
+    return sorted(full_name(ns, name) for name, ns in node.get_node_names_and_namespaces()
+                  if include_hidden or not name.startswith("_"))
+
+
+def wait_for_node(node: Node, name: str, timeout: float) -> str:
+    """The absolute name of a node once the graph lists it; GraphError naming it after ``timeout`` s."""
+    wanted = normalize_topic(name)
+    deadline = time.monotonic() + timeout
+    while wanted not in node_names(node, include_hidden=True):
+        if time.monotonic() >= deadline:
+            raise GraphError(f"node {wanted} not found (waited {timeout:g} s)")
+        time.sleep(0.05)
+    return wanted
+
+
+def service_type(node: Node, service: str, timeout: float) -> str:
+    """The type of a service, waiting up to ``timeout`` s for discovery to report it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        types = dict(node.get_service_names_and_types()).get(service)
+        if types:
+            return types[0]
+        if time.monotonic() >= deadline:
+            raise GraphError(f"service {service} not found (waited {timeout:g} s)")
+        time.sleep(0.05)
+
+
+def call_service(node: Node, srv_class: type, service: str, request: Any, timeout: float) -> Any:
+    """The response of one call, waiting up to ``timeout`` s for the server and as long again for
+    its answer; GraphError naming the service otherwise."""
+    client = node.create_client(srv_class, service)
+    try:
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise GraphError(f"service {service} is not available (waited {timeout:g} s)")
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+        if not future.done():
+            raise GraphError(f"service {service} did not answer within {timeout:g} s")
+        if future.exception() is not None:
+            raise GraphError(f"service {service} failed: {future.exception()}")
+        return future.result()
+    finally:
+        node.destroy_client(client)
 
 
 @contextlib.contextmanager
@@ -40,7 +141,7 @@ def tool_node(tool: str, handle_signals: bool = True) -> Iterator[Node]:
 
 
 def normalize_topic(topic: str) -> str:
-    """A topic name as the graph reports it: absolute, no trailing slash."""
+    """A topic (or node, or service) name as the graph reports it: absolute, no trailing slash."""
     topic = topic.strip()
     if not topic.startswith("/"):
         topic = "/" + topic
