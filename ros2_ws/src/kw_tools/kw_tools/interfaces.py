@@ -216,7 +216,7 @@ def message_from_yaml(msg_class: type, text: str, what: str = "values",
     try:
         values = yaml.safe_load(text)
     except yaml.YAMLError as error:
-        raise InterfaceError(f"{what} are not valid YAML: {error}".replace("\n", " ")) from None
+        raise InterfaceError(f"{what} are not valid YAML: {' '.join(str(error).split())}") from None
     if values is None:
         values = {}
     if not isinstance(values, dict):
@@ -252,6 +252,8 @@ def set_message_fields(msg: Any, values: dict, prefix: str = "", now_fields: lis
             continue
         try:
             setattr(msg, name, _field_value(getattr(msg, name), fields[name], value, path))
+        except InterfaceError:
+            raise
         except (AssertionError, TypeError, ValueError) as error:  # what rosidl's setters raise
             raise InterfaceError(f"field {path!r}: {error}") from None
 

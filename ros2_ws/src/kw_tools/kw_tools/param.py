@@ -10,6 +10,8 @@
 dump and load use ros2's parameter file format (``/node: {ros__parameters: {...}}``, nested
 mappings for dotted names), the one ``--ros-args --params-file`` reads. A refused set or load
 prints the node's reason and exits with code 1, as does a node, parameter or file not found.
+Unlike ros2cli, load leaves out a read-only parameter whose value the file does not change
+(saying so), so that loading what dump wrote succeeds.
 """
 from __future__ import annotations
 
@@ -205,13 +207,26 @@ def cmd_load(node: Node, args: argparse.Namespace) -> int:
         parameters = list(parameter_dict_from_yaml_file(str(path), args.use_wildcard, target_nodes=[target]).values())
     except (RuntimeError, ValueError, yaml.YAMLError) as error:  # what rclpy's reader raises
         raise InterfaceError(f"parameter file {path}: {error}".replace("\n", " ")) from None
+    # A read-only parameter that the file gives its present value (every one, in a file that
+    # dump wrote) is left alone: setting it would fail, and nothing is to change.
+    names = [p.name for p in parameters]
+    current = dict(zip(names, _get(node, target, names, args.timeout)))
+    read_only = {d.name for d in _describe(node, target, names, args.timeout) if d.read_only}
+    unchanged = [p for p in parameters if p.name in read_only and _same(current.get(p.name), p.value)]
+    for parameter in unchanged:
+        print(f"Parameter {parameter.name} unchanged (read-only)")
+    parameters = [p for p in parameters if p not in unchanged]
     failed = False
-    for parameter, result in zip(parameters, _set(node, target, parameters, args.timeout)):
+    for parameter, result in zip(parameters, _set(node, target, parameters, args.timeout) if parameters else []):
         word = "successful" if result.successful else "failed"
         text = f"Set parameter {parameter.name} {word}" + (f": {result.reason}" if result.reason else "")
         print(text, file=sys.stdout if result.successful else sys.stderr)
         failed = failed or not result.successful
     return 1 if failed else 0
+
+
+def _same(a: ParameterValue | None, b: ParameterValue) -> bool:
+    return a is not None and a.type == b.type and parameter_value_to_python(a) == parameter_value_to_python(b)
 
 
 def build_parser() -> argparse.ArgumentParser:
