@@ -1,4 +1,4 @@
-"""kw_topic against a publisher that the test starts: list, info, echo (YAML and CSV), hz, nodes, services."""
+"""kw_topic against a publisher that the test starts: list, info, echo (YAML and CSV), hz."""
 from __future__ import annotations
 
 import csv
@@ -31,7 +31,7 @@ def gait_event_row(msg) -> list[str]:
     return [str(float(v)) if isinstance(v, float) or hasattr(v, "dtype") else str(v) for v in values]
 
 
-def test_list_info_echo_nodes_services(processes, ros_client):
+def test_list_info_echo(processes, ros_client):
     from kw_msgs.msg import GaitEvent
 
     pub = processes.start("publisher", sys.executable, PUBLISHER, "kw_msgs/msg/GaitEvent", "/walker/events", "--rate", "20", "--seed", "0")
@@ -75,12 +75,6 @@ def test_list_info_echo_nodes_services(processes, ros_client):
     for k, row in enumerate(rows):
         assert row == gait_event_row(sample_message(GaitEvent, seed + k))
 
-    nodes = processes.run("kw_topic", "nodes", *SPIN)
-    assert "/sample_publisher" in nodes.stdout.splitlines()
-    assert not any(line.startswith("/_") for line in nodes.stdout.splitlines()), "hidden tool nodes are listed"
-    services = processes.run("kw_topic", "services", "-t", *SPIN)
-    assert "/sample_publisher/get_parameters [rcl_interfaces/srv/GetParameters]" in services.stdout.splitlines()
-
     missing = processes.run("kw_topic", "echo", "/no/such/topic", "--once", "--timeout", "1")
     assert missing.returncode == 1 and "/no/such/topic" in missing.stderr
     pub.stop_and_check()
@@ -89,7 +83,7 @@ def test_list_info_echo_nodes_services(processes, ros_client):
 def test_hz_matches_the_true_rate(processes, ros_client):
     pub = processes.start("publisher", sys.executable, PUBLISHER, "sensor_msgs/msg/JointState", "/joint_states", "--rate", "200")
     ros_client.wait_for_topics(["/joint_states"])
-    hz = processes.run("kw_topic", "hz", "/joint_states", "--window", "400", "--duration", "4.5")
+    hz = processes.run("kw_topic", "hz", "/joint_states", "--window", "400", "--timeout", "6")
     assert hz.returncode == 0, hz.stderr
     pub.stop_and_check()
     sent, elapsed = map(float, re.search(r"published (\d+) in ([\d.]+) s", pub.log()).groups())

@@ -48,8 +48,10 @@ GRAPH_QUIET_TIME = 1.0
 GRAPH_MAX_WAIT = 8.0
 
 
-def settled(probe: Callable[[], Any], min_wait: float) -> Any:
-    """The value of ``probe`` once discovery has settled: unchanged for ``GRAPH_QUIET_TIME``."""
+def settled(node: Node, probe: Callable[[], Any], min_wait: float) -> Any:
+    """The value of ``probe`` once discovery has settled: unchanged for ``GRAPH_QUIET_TIME``, and
+    some node besides ``node`` seen (on a loaded machine a new participant can see nothing else
+    for longer than ``min_wait``; an empty graph costs GRAPH_MAX_WAIT)."""
     start = time.monotonic()
     value, since = probe(), start
     while True:
@@ -58,7 +60,8 @@ def settled(probe: Callable[[], Any], min_wait: float) -> Any:
         current = probe()
         if current != value:
             value, since = current, now
-        if now - start >= GRAPH_MAX_WAIT or (now - start >= min_wait and now - since >= GRAPH_QUIET_TIME):
+        quiet = now - start >= min_wait and now - since >= GRAPH_QUIET_TIME
+        if now - start >= GRAPH_MAX_WAIT or (quiet and len(node.get_node_names()) > 1):
             return value
 
 

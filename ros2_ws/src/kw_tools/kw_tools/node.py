@@ -25,7 +25,7 @@ def _is_hidden(name: str) -> bool:
 
 def cmd_list(node: Node, args: argparse.Namespace) -> int:
     """Print the full name of every node, sorted, hidden ones (leading '_') left out unless -a."""
-    names = settled(lambda: node_names(node, args.all), args.spin_time)
+    names = settled(node, lambda: node_names(node, args.all), args.spin_time)
     if args.count_nodes:
         print(len(names))
     elif names:
@@ -61,7 +61,7 @@ def node_info_lines(name: str, subscribers, publishers, servers, clients) -> lis
 def cmd_info(node: Node, args: argparse.Namespace) -> int:
     """Print what a node subscribes to, publishes, serves and calls."""
     wanted = normalize_topic(args.node_name)
-    names = settled(lambda: node_names(node, include_hidden=True), args.spin_time)
+    names = settled(node, lambda: node_names(node, include_hidden=True), args.spin_time)
     if wanted not in names:
         raise GraphError(f"unable to find node {wanted!r}")
     namespace, _, name = wanted.rpartition("/")

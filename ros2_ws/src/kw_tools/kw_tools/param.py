@@ -130,7 +130,7 @@ def cmd_list(node: Node, args: argparse.Namespace) -> int:
     if args.node_name:
         targets = [wait_for_node(node, args.node_name, args.timeout)]
     else:
-        services = dict(settled(node.get_service_names_and_types, args.spin_time))
+        services = dict(settled(node, node.get_service_names_and_types, args.spin_time))
         targets = [n for n in node_names(node) if f"{n}/list_parameters" in services]
     for target in targets:
         names = _names(node, target, args.timeout, args.param_prefixes)

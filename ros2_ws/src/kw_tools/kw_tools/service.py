@@ -33,7 +33,7 @@ EXIT_REFUSED = 2
 
 def cmd_list(node: Node, args: argparse.Namespace) -> int:
     """Print every service, sorted, optionally with its type."""
-    services = sorted(settled(node.get_service_names_and_types, args.spin_time))
+    services = sorted(settled(node, node.get_service_names_and_types, args.spin_time))
     services = [(n, t) for n, t in services if args.all or not any(p.startswith("_") for p in n.split("/"))]
     if args.count_services:
         print(len(services))
@@ -61,10 +61,10 @@ def cmd_call(node: Node, args: argparse.Namespace) -> int:
     service = normalize_topic(args.service_name)
     srv_class = service_class(args.service_type)
     request = message_from_yaml(srv_class.Request, args.values, "VALUES")
-    # The graph's type, once it is known, must be the one asked for (else the call never matches).
-    known = dict(node.get_service_names_and_types()).get(service)
-    if known and args.service_type not in known and _full_type(args.service_type) not in known:
-        raise GraphError(f"service {service} is of type {', '.join(known)}, not {args.service_type}")
+    # The graph's type must be the one asked for (else the call would never match a server).
+    known = service_type(node, service, args.timeout)
+    if known != _full_type(args.service_type):
+        raise GraphError(f"service {service} is of type {known}, not {args.service_type}")
     refused = False
     while True:
         began = time.monotonic()

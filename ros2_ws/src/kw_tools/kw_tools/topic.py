@@ -60,7 +60,7 @@ DEFAULT_TRUNCATE_LENGTH = 128
 
 def cmd_list(node: Node, args: argparse.Namespace) -> int:
     """Print every topic, sorted, optionally with its type."""
-    for name, types in sorted(settled(lambda: topic_types(node), args.spin_time).items()):
+    for name, types in sorted(settled(node, lambda: topic_types(node), args.spin_time).items()):
         print(f"{name} [{', '.join(types)}]" if args.show_types else name)
     return 0
 
@@ -68,7 +68,7 @@ def cmd_list(node: Node, args: argparse.Namespace) -> int:
 def cmd_type(node: Node, args: argparse.Namespace) -> int:
     """Print the type(s) of a topic, one a line."""
     topic = normalize_topic(args.topic)
-    types = settled(lambda: topic_types(node), args.spin_time).get(topic)
+    types = settled(node, lambda: topic_types(node), args.spin_time).get(topic)
     if not types:
         raise GraphError(f"unknown topic {topic}")
     print("\n".join(types))
@@ -77,7 +77,7 @@ def cmd_type(node: Node, args: argparse.Namespace) -> int:
 
 def cmd_find(node: Node, args: argparse.Namespace) -> int:
     """Print the topics of a type (or their count)."""
-    found = sorted(name for name, types in settled(lambda: topic_types(node), args.spin_time).items()
+    found = sorted(name for name, types in settled(node, lambda: topic_types(node), args.spin_time).items()
                    if args.topic_type in types)
     print(len(found) if args.count_topics else "\n".join(found), end="\n" if found or args.count_topics else "")
     return 0
@@ -151,10 +151,19 @@ def _remaining(deadline: float | None) -> float | None:
     return None if deadline is None else max(0.0, deadline - time.monotonic())
 
 
+# How long to wait for a topic's first publisher to be discovered when only its subscriptions
+# are known yet (its type comes from either).
+PUBLISHER_WAIT = 3.0
+
+
 def qos_from_args(node: Node, topic: str, args: argparse.Namespace, depth: int = 100) -> QoSProfile:
     """The subscription QoS: ros2cli's preset and overrides when any is given, else one that
-    matches every publisher of the topic (:func:`kw_tools.graph.matching_qos`)."""
+    matches every publisher of the topic (:func:`kw_tools.graph.matching_qos`), once one is seen:
+    a latched topic's publisher must be known, or its last message is missed."""
     if args.qos_profile is None and args.qos_reliability is None and args.qos_durability is None:
+        deadline = time.monotonic() + PUBLISHER_WAIT
+        while not node.get_publishers_info_by_topic(topic) and time.monotonic() < deadline:
+            time.sleep(0.05)
         return matching_qos([p.qos_profile for p in node.get_publishers_info_by_topic(topic)], depth)
     return qos_profile(args.qos_profile or "sensor_data", args)
 
