@@ -24,7 +24,7 @@ CONSOLE_SCRIPTS = {
     "kw_sim_node": ["kw_sim_node"],
     "kw_controller_node": ["kw_controller_node", "kw_board_emulator"],
     "kw_mocap_node": ["kw_mocap_node", "kw_estimate"],
-    "kw_tools": ["kw_topic", "kw_record", "kw_bringup"],
+    "kw_tools": ["kw_topic", "kw_node", "kw_service", "kw_param", "kw_interface", "kw_record", "kw_bringup"],
 }
 RESULT_LINE = re.compile(r"^build/(\w+)/pytest\.xml: (\d+) tests, (\d+) errors, (\d+) failures, (\d+) skipped$", re.M)
 

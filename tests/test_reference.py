@@ -19,5 +19,6 @@ def test_the_reference_names_every_parameter_and_tool():
     text = (REPO / "docs" / "reference.md").read_text()
     for p in SIM:
         assert f"| `{p.name}` |" in text
-    for tool in ("kw_walker", "kw_estimate", "kw_topic", "kw_record", "kw_bringup"):
+    for tool in ("kw_walker", "kw_estimate", "kw_topic", "kw_node", "kw_service", "kw_param", "kw_interface",
+                 "kw_record", "kw_bringup"):
         assert f"### `{tool}`" in text

@@ -18,6 +18,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from kw_tools.interfaces import InterfaceError
+
 
 class GraphError(RuntimeError):
     """The graph does not hold what a tool was asked about (a topic that is not there)."""
@@ -27,8 +29,6 @@ def run_tool(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
     """Parse ``argv`` and run the chosen subcommand (``args.handler(node, args)``) with a hidden
     node: exit code 0 on Ctrl-C, 1 with one line naming what was wrong (never a traceback) when
     the graph or an interface, a value or a file is not what was asked for."""
-    from kw_tools.interfaces import InterfaceError  # the pure module; imported here to keep one frame
-
     args = parser.parse_args(argv)
     try:
         with tool_node(prog) as node:
@@ -156,23 +156,23 @@ def topic_types(node: Node) -> dict[str, list[str]]:
     return {name: list(types) for name, types in node.get_topic_names_and_types()}
 
 
-def wait_for_topic_type(node: Node, topic: str, timeout: float) -> str:
-    """The type of a topic, waiting up to ``timeout`` s for discovery to report it."""
-    deadline = time.monotonic() + timeout
+def wait_for_topic_type(node: Node, topic: str, timeout: float | None) -> str:
+    """The type of a topic, waiting up to ``timeout`` s for discovery to report it (None: as long
+    as it takes, saying so once on stderr, as ros2cli does)."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    warned = False
     while True:
         types = topic_types(node).get(topic)
         if types:
             if len(types) > 1:
-                raise GraphError(f"topic {topic} has more than one type: {', '.join(types)}")
+                raise GraphError(f"topic {topic} has more than one type: {', '.join(types)}; give the type")
             return types[0]
-        if time.monotonic() >= deadline:
+        if deadline is not None and time.monotonic() >= deadline:
             raise GraphError(f"topic {topic} does not appear to be published (waited {timeout:g} s)")
+        if not warned and deadline is None:
+            print(f"WARNING: topic [{topic}] does not appear to be published yet", file=sys.stderr, flush=True)
+            warned = True
         time.sleep(0.05)
-
-
-def subscription_qos(node: Node, topic: str, depth: int = 100) -> QoSProfile:
-    """A QoS that matches every publisher of a topic, as ros2cli chooses it (see :func:`matching_qos`)."""
-    return matching_qos([p.qos_profile for p in node.get_publishers_info_by_topic(topic)], depth)
 
 
 def matching_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:

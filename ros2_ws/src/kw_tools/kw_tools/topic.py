@@ -43,6 +43,7 @@ from kw_tools.graph import (
     run_tool,
     settled,
     topic_types,
+    wait_for_topic_type,
 )
 from kw_tools.interfaces import (
     InterfaceError,
@@ -103,7 +104,7 @@ def cmd_info(node: Node, args: argparse.Namespace) -> int:
     """Print a topic's type and its publisher and subscription counts (and endpoints, as rclpy's
     TopicEndpointInfo prints itself, which is what ros2cli prints)."""
     topic = normalize_topic(args.topic)
-    type_name = _topic_type(node, topic, None, args.timeout)
+    type_name = wait_for_topic_type(node, topic, args.timeout)
     publishers, subscriptions = _endpoints(node, topic, args.timeout)
     line_end = "\n\n" if args.verbose else "\n"
     print(f"Type: {type_name}", end=line_end)
@@ -113,27 +114,6 @@ def cmd_info(node: Node, args: argparse.Namespace) -> int:
             for endpoint in endpoints:
                 print(endpoint, end=line_end)
     return 0
-
-
-def _topic_type(node: Node, topic: str, given: str | None, timeout: float | None) -> str:
-    """The type to use for a topic: the one given, else the graph's, waited for up to ``timeout``
-    s (None: as long as it takes, saying so once on stderr)."""
-    if given:
-        return given
-    deadline = None if timeout is None else time.monotonic() + timeout
-    warned = False
-    while True:
-        types = topic_types(node).get(topic)
-        if types:
-            if len(types) > 1:
-                raise GraphError(f"topic {topic} has more than one type: {', '.join(types)}; give the type")
-            return types[0]
-        if deadline is not None and time.monotonic() >= deadline:
-            raise GraphError(f"topic {topic} does not appear to be published (waited {timeout:g} s)")
-        if not warned and deadline is None:
-            print(f"WARNING: topic [{topic}] does not appear to be published yet", file=sys.stderr, flush=True)
-            warned = True
-        time.sleep(0.05)
 
 
 def _spin_until(node: Node, done: Callable[[], bool], deadline: float | None) -> None:
@@ -186,7 +166,7 @@ def cmd_echo(node: Node, args: argparse.Namespace) -> int:
     """Print each message of a topic (or one field of it), as YAML documents or as CSV rows."""
     topic = normalize_topic(args.topic)
     deadline = _deadline(args)
-    msg_class = import_type(_topic_type(node, topic, args.message_type, _remaining(deadline)))
+    msg_class = import_type(args.message_type or wait_for_topic_type(node, topic, _remaining(deadline)))
     if args.field is not None:
         select_field(msg_class(), args.field)  # a misspelt field is refused before any message
     limit = 1 if args.once else args.count
@@ -342,7 +322,7 @@ def _monitor(node: Node, args: argparse.Namespace, raw: bool, on_message: Callab
     """Subscribe, then print ``report()`` once a second until --timeout (hz, bw, delay)."""
     topic = normalize_topic(args.topic)
     deadline = _deadline(args)
-    msg_class = import_type(_topic_type(node, topic, None, _remaining(deadline)))
+    msg_class = import_type(wait_for_topic_type(node, topic, _remaining(deadline)))
     if not raw and not hasattr(msg_class(), "header"):
         raise InterfaceError(f"topic {topic}'s type {msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__} "
                              "has no header to take a stamp from")
