@@ -110,7 +110,12 @@ def _quiet(read, seconds: float) -> bool:
 
 def step(stack: Stack, steps: int) -> tuple[int, float]:
     """Call /walker/step; the step index and simulation time (s) of its answer."""
-    out = ok(stack.run("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", f"{{steps: {steps}}}"))
+    return step_answer(ok(stack.run("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker",
+                                    f"{{steps: {steps}}}")), steps)
+
+
+def step_answer(out: str, steps: int) -> tuple[int, float]:
+    """The step index and simulation time (s) of a /walker/step call's printed answer."""
     call = CALL.match(out)
     assert call and call["request"] == f"kw_msgs.srv.StepWalker_Request(steps={steps})", out
     answer = STEP_RESPONSE.match(call["response"])
@@ -119,7 +124,22 @@ def step(stack: Stack, steps: int) -> tuple[int, float]:
 
 
 def test_service_call_steps_the_sim_by_the_asked_steps_and_its_clock_follows(stack):
-    index, at = step(stack, 1)  # on a heel strike of the limit cycle from here on
+    # Refusals of bad input, beside the first step (none of them reaches the walker but the last,
+    # whose 0 steps it refuses, or finds a request running: a refusal either way).
+    first, wrong_field, wrong_type, bad_yaml, wrong_srv, refused_call = stack.run_all(
+        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: 1}"),
+        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{stepz: 1}"),
+        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: many}"),
+        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: [}"),
+        ("kw_service", "call", "/walker/step", "std_srvs/srv/Trigger"),
+        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: 0}"))
+    refused(wrong_field, "unknown field 'stepz'", "fields: steps")
+    refused(wrong_type, "'steps'", "uint32", "'many'")
+    refused(bad_yaml, "not valid YAML", "line 1")
+    refused(wrong_srv, "/walker/step", "kw_msgs/srv/StepWalker", "not std_srvs/srv/Trigger")
+    # A refused request is printed as ros2cli prints it, and exits 2.
+    assert refused_call.returncode == 2 and "success=False" in CALL.match(refused_call.stdout)["response"]
+    index, at = step_answer(ok(first), 1)  # on a heel strike of the limit cycle from here on
     # /clock as echo sees it while the walker walks three steps (the walker is paused before and after).
     clock = stack.group.start("clock", "kw_topic", "echo", "/clock", "--field", "clock", "--qos-profile",
                               "system_default", "--qos-depth", "10000")
@@ -138,19 +158,6 @@ def test_service_call_steps_the_sim_by_the_asked_steps_and_its_clock_follows(sta
     # Reset: the steps count from 0 again.
     ok(stack.run("kw_service", "call", "/walker/reset", "std_srvs/srv/Trigger"))
     assert step(stack, 2)[0] == 2
-
-    wrong_field, wrong_type, bad_yaml, wrong_srv, refused_call = stack.run_all(
-        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{stepz: 1}"),
-        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: many}"),
-        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: [}"),
-        ("kw_service", "call", "/walker/step", "std_srvs/srv/Trigger"),
-        ("kw_service", "call", "/walker/step", "kw_msgs/srv/StepWalker", "{steps: 0}"))
-    refused(wrong_field, "unknown field 'stepz'", "fields: steps")
-    refused(wrong_type, "'steps'", "uint32", "'many'")
-    refused(bad_yaml, "not valid YAML", "line 1")
-    refused(wrong_srv, "/walker/step", "kw_msgs/srv/StepWalker", "not std_srvs/srv/Trigger")
-    # A refused request is printed as ros2cli prints it, and exits 2.
-    assert refused_call.returncode == 2 and "success=False" in CALL.match(refused_call.stdout)["response"]
 
 
 def test_listings_node_info_topic_info_and_arming_the_controller(stack):

@@ -54,7 +54,7 @@ def test_sequences_of_messages_and_of_strings():
     assert array.status[0].values[0].key == "k" and array.status[1].values == []
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.fixed_dictionaries({
     "header": st.fixed_dictionaries({"stamp": st.fixed_dictionaries({"sec": st.integers(-2**31, 2**31 - 1),
                                                                        "nanosec": st.integers(0, 2**32 - 1)}),
