@@ -307,11 +307,12 @@ def test_while_walking_echo_options_bw_and_delay(stack):
 def test_param_verbs_and_dump_then_load_restores_the_values(stack, tmp_path):
     from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
 
-    listed, typed, every, got, described = stack.run_all(
+    listed, typed, every, got, described, dump = stack.run_all(
         ("kw_param", "list", "/kw_sim_node"), ("kw_param", "list", "/kw_sim_node", "--param-type"),
         ("kw_param", "list", *SPIN),
         ("kw_param", "get", "/kw_sim_node", "publish_rate"),
-        ("kw_param", "describe", "/kw_sim_node", "publish_rate", "preset"))
+        ("kw_param", "describe", "/kw_sim_node", "publish_rate", "preset"),
+        ("kw_param", "dump", "/kw_sim_node", "--output-dir", str(tmp_path)))
     names = [line.strip() for line in ok(listed).splitlines()]
     assert all(line.startswith("  ") for line in ok(listed).splitlines())  # ros2param/verb/list.py
     assert "publish_rate" in names and "real_time_factor" in names and names == sorted(names)
@@ -327,22 +328,22 @@ def test_param_verbs_and_dump_then_load_restores_the_values(stack, tmp_path):
         "Parameter name: preset", "  Type: string", "  Description: model parameters when no file is given",
         "  Constraints:", "    Read only: true", "    Additional constraints: one of: default, thesis"]
 
-    ok(stack.run("kw_param", "dump", "/kw_sim_node", "--output-dir", str(tmp_path)))
     dumped = tmp_path / "kw_sim_node.yaml"
+    assert ok(dump) == f"Saving to:  {dumped}\n"  # ros2param/verb/dump.py
     # ros2's parameter file format, read with rclpy's own reader.
     before = {n: parameter_value_to_python(p.value)
               for n, p in parameter_dict_from_yaml_file(str(dumped), target_nodes=["/kw_sim_node"]).items()}
     assert before["publish_rate"] == 1000.0 and before["auto_reset"] is False and set(before) == set(names)
 
-    changed = ok(stack.run("kw_param", "set", "/kw_sim_node", "real_time_factor", "2.5", "auto_reset", "true"))
-    assert changed.splitlines() == ["real_time_factor: Set parameter successful", "auto_reset: Set parameter successful"]
-    got, out_of_range, read_only, wrong_node, missing = stack.run_all(
-        ("kw_param", "get", "/kw_sim_node", "real_time_factor", "--hide-type"),
+    changed, out_of_range, read_only, wrong_node, missing = stack.run_all(
+        ("kw_param", "set", "/kw_sim_node", "real_time_factor", "2.5", "auto_reset", "true"),
         ("kw_param", "set", "/kw_sim_node", "publish_rate", "50000.0"),
         ("kw_param", "set", "/kw_sim_node", "preset", "thesis"),
         ("kw_param", "get", "/no_node", "x", "--timeout", "1"),
         ("kw_param", "load", "/kw_sim_node", str(tmp_path / "missing.yaml")))
-    assert ok(got) == "2.5\n"
+    assert ok(changed).splitlines() == ["real_time_factor: Set parameter successful",
+                                        "auto_reset: Set parameter successful"]
+    assert ok(stack.run("kw_param", "get", "/kw_sim_node", "real_time_factor", "--hide-type")) == "2.5\n"
     refused(out_of_range, "Setting parameter failed", "publish_rate")
     refused(read_only, "Setting parameter failed", "read-only")
     refused(wrong_node, "/no_node")
