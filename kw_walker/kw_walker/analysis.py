@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from . import core as C
+from . import _layout as L
 from .model import SimConfig, StepMapper, Terrain, Walker, WalkerState, points, reduced_from_state, state_from_reduced
 from .pairs import LegPair
 from .params import PRESETS, ParameterError, WalkerParams, validate
@@ -168,9 +168,9 @@ def gait_at(mapper: StepMapper, x: np.ndarray, residual: float, iterations: int,
     orbit, times, knee = [x], [], math.nan
     for k in range(steps):
         res = mapper.step(state_from_reduced(orbit[-1], slope))
-        times.append(float(max(r[C.E_T] for r in res.events if int(r[C.E_TYPE]) == C.EV_HEEL_STRIKE)))
+        times.append(float(max(r[L.E_T] for r in res.events if int(r[L.E_TYPE]) == L.EV_HEEL_STRIKE)))
         if k == 0:
-            knee = next((float(r[C.E_T]) for r in res.events if int(r[C.E_TYPE]) == C.EV_KNEE_STRIKE), math.nan)
+            knee = next((float(r[L.E_T]) for r in res.events if int(r[L.E_TYPE]) == L.EV_KNEE_STRIKE), math.nan)
         if k < steps - 1:
             orbit.append(reduced_from_state(res.y))
     y = state_from_reduced(x, slope)
@@ -375,14 +375,20 @@ def walker_at_fixed_point(params: WalkerParams, config: SimConfig, *, stance: Le
 
 
 def compile_kernels() -> None:
-    """Compile every kernel a walk uses, or load it from numba's cache, which this fills.
+    """Compile every kernel a walk uses as numba's JIT runs them, or load it from numba's cache,
+    which this fills.
 
+    The library runs the kernels compiled ahead of time when they are built (:mod:`.aot`, ``python
+    -m kw_walker.aot``); the JIT is what runs when they are not, and what the kernels' tests call.
     numba keeps a kernel's cache in the ``__pycache__`` folder beside its module, valid while the
     module's file keeps its modification time and size; a copy of the modules elsewhere (an install
     space) starts with an empty cache. The setup and kw_walker's install step call this once, so
-    that no node pays the compilation (about 10 s) when it starts.
+    that no process pays the compilation (about 10 s) when it starts.
     """
-    walker_at_fixed_point(PRESETS["default"], SimConfig()).advance(0.7)
+    from . import kernels
+
+    with kernels.using_jit():
+        walker_at_fixed_point(PRESETS["default"], SimConfig()).advance(0.7)
 
 
 @dataclass(frozen=True)
@@ -419,7 +425,7 @@ def lsq_eigenvalues(params: WalkerParams, config: SimConfig, fp: FixedPoint | No
             if not res.ok:
                 ok = False
                 break
-            t += float(max(r[C.E_T] for r in res.events))
+            t += float(max(r[L.E_T] for r in res.events))
             xs.append(reduced_from_state(res.y))
         if not ok or len(xs) < 3 or np.linalg.norm(xs[-1] - xs[-2]) >= 1e-3:
             continue
@@ -447,10 +453,10 @@ def step_energy_balance(params: WalkerParams, config: SimConfig, x: np.ndarray) 
     res = mapper.step(state_from_reduced(x, params.slope))
     if not res.ok:
         raise StepFailed(f"step_energy_balance: the walker fell ({res.fall_reason.value})")
-    losses = {int(r[C.E_TYPE]): float(r[C.E_LOSS]) for r in res.events}
-    heel = [r for r in res.events if int(r[C.E_TYPE]) == C.EV_HEEL_STRIKE][0]
-    drop = -float(points(heel[C.E_YM:C.E_YM + 3], params)["swing_foot"][0, 1])
+    losses = {int(r[L.E_TYPE]): float(r[L.E_LOSS]) for r in res.events}
+    heel = [r for r in res.events if int(r[L.E_TYPE]) == L.EV_HEEL_STRIKE][0]
+    drop = -float(points(heel[L.E_YM:L.E_YM + 3], params)["swing_foot"][0, 1])
     gain = params.total_mass * params.g * drop
-    total = losses.get(C.EV_KNEE_STRIKE, 0.0) + losses.get(C.EV_HEEL_STRIKE, 0.0)
-    return {"knee_strike_loss": losses.get(C.EV_KNEE_STRIKE, 0.0), "heel_strike_loss": losses.get(C.EV_HEEL_STRIKE, 0.0),
+    total = losses.get(L.EV_KNEE_STRIKE, 0.0) + losses.get(L.EV_HEEL_STRIKE, 0.0)
+    return {"knee_strike_loss": losses.get(L.EV_KNEE_STRIKE, 0.0), "heel_strike_loss": losses.get(L.EV_HEEL_STRIKE, 0.0),
             "collision_loss": total, "potential_gain": gain, "imbalance": total - gain}

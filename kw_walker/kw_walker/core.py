@@ -31,44 +31,18 @@ _M = types.float64[:, ::1]
 _IV = types.int64[::1]
 
 from . import _dop853_tableau as tab
-from .dynamics import (
-    CAPPED, FALLEN, K_CSLOPE, K_SLOPE, LOCKED, UNLOCKED, accel_unlocked, foot_state, heel_strike, kinetic_energy,
-    knee_strike, point_kinematics, rhs,
+from ._layout import (
+    C_CLUTCH0, C_KNEE, C_METHOD, C_MODEL, C_RECORD, C_SCUFF, CAPPED, E_FX, E_FY, E_LOSS, E_PHM, E_PHP, E_REASON,
+    E_STANCE, E_STEP, E_T, E_TYPE, E_YM, E_YP, EV_FALL, EV_HEEL_STRIKE, EV_KNEE_CAP, EV_KNEE_STRIKE, EV_SCUFF, F_ATOL,
+    F_DT, F_DTMIN, F_RTOL, F_TMAX, FALLEN, G_F, G_FX, G_FY, G_H, G_PHASE, G_STANCE, G_T0, G_TEND, G_Y0, GU_BACK,
+    GU_FLEX, GU_FWD, GU_NEXT, GU_SCUFF, GU_UNCAP, K_CSLOPE, K_SLOPE, KNEE_CLUTCH, LOCKED, METHOD_ACCURATE,
+    MODEL_COMPASS, N_GUARD, N_POW, R_BACKWARD, R_BENT_KNEE, R_BUCKLE, R_FORWARD, R_NONE, R_SCUFF, R_TIMEOUT,
+    S_FX, S_FY, S_H, S_PHASE, S_STANCE, S_STEP, S_T, S_TPH, S_Y, S_ZCUR, S_ZPREV, SCUFF_FALL, SCUFF_IGNORE, ST_DONE,
+    ST_EVFULL, ST_FALLEN, ST_HEELS, ST_SEGFULL, ST_TERRAIN, UNLOCKED,
 )
-
-# Hybrid state vector.
-S_Y, S_T, S_PHASE, S_STANCE, S_STEP, S_FX, S_FY, S_ZPREV, S_ZCUR, S_H, S_TPH = 0, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15
-N_STATE = 16
-
-# Integer configuration.
-C_METHOD, C_MODEL, C_SCUFF, C_KNEE, C_RECORD, C_CLUTCH0, C_CLUTCH1 = range(7)
-N_CFGI = 7
-METHOD_ACCURATE, METHOD_THESIS = 0, 1
-MODEL_KNEED, MODEL_COMPASS = 0, 1
-SCUFF_IGNORE, SCUFF_FALL = 0, 1
-KNEE_PASSIVE, KNEE_CLUTCH = 0, 1
-
-# Float configuration.
-F_RTOL, F_ATOL, F_DT, F_DTMIN, F_TMAX = range(5)
-N_CFGF = 5
-
-# Events.
-EV_KNEE_STRIKE, EV_KNEE_CAP, EV_HEEL_STRIKE, EV_FALL, EV_SCUFF = 1, 2, 3, 4, 5
-R_NONE, R_BENT_KNEE, R_SCUFF, R_FORWARD, R_BACKWARD, R_TIMEOUT, R_BUCKLE = range(7)
-E_TYPE, E_REASON, E_T, E_STANCE, E_STEP, E_YM, E_YP, E_LOSS, E_FX, E_FY, E_PHM, E_PHP = 0, 1, 2, 3, 4, 5, 11, 17, 18, 19, 20, 21
-N_EV = 22
-
-# Dense-output segments.
-G_T0, G_H, G_TEND, G_FX, G_FY, G_STANCE, G_PHASE, G_Y0, G_F = 0, 1, 2, 3, 4, 5, 6, 7, 13
-N_POW = tab.INTERPOLATOR_POWER
-N_SEG = 13 + 6 * N_POW
-
-# Return status of run().
-ST_DONE, ST_HEELS, ST_SEGFULL, ST_EVFULL, ST_TERRAIN, ST_FALLEN = range(6)
-
-# Guards: value >= 0 is fine, a crossing to < 0 is an event.
-GU_FLEX, GU_NEXT, GU_SCUFF, GU_FWD, GU_BACK, GU_UNCAP = range(6)
-N_GUARD = 6
+from .dynamics import (
+    accel_unlocked, foot_state, heel_strike, kinetic_energy, knee_strike, point_kinematics, rhs,
+)
 
 _A = tab.A
 _B = tab.B

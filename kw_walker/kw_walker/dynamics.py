@@ -12,6 +12,11 @@ import math
 import numpy as np
 from numba import njit
 
+from ._layout import (
+    CAPPED, FALLEN, K_CSLOPE, K_G1, K_H11, K_H22L, K_H22U, K_H33, K_L, K_LS, K_LT, K_P2G, K_P2L, K_PG, K_PL, K_SBG,
+    K_SBL, K_SBLT, K_SLOPE, LOCKED, N_CONST, UNLOCKED,
+)
+
 __all__ = [
     "UNLOCKED", "LOCKED", "FALLEN", "CAPPED",
     "constants", "accel_unlocked", "accel_locked", "rhs", "mass_matrix", "bias_unlocked",
@@ -19,20 +24,6 @@ __all__ = [
     "heel_strike", "foot_height", "foot_height_rate", "foot_state", "foot_ahead", "angular_momenta_knee",
     "angular_momenta_heel",
 ]
-
-UNLOCKED = 0
-"""Three-link phase: the swing knee is free."""
-LOCKED = 1
-"""Two-link phase: the swing knee is locked straight."""
-FALLEN = 2
-"""Terminal: the walker fell; the state is frozen."""
-CAPPED = 3
-"""Clutch mode only: the free swing knee rests against its knee cap (straight, pushing into it)."""
-
-# Indices into the constants vector k (see constants()).
-(K_H11, K_PL, K_SBL, K_H22U, K_SBLT, K_H33, K_G1, K_PG, K_SBG, K_P2L, K_H22L, K_P2G, K_L, K_LS, K_LT, K_SLOPE,
- K_CSLOPE) = range(17)
-N_CONST = 17
 
 
 @njit(cache=True)
@@ -331,10 +322,20 @@ def _solve_locked(Qp: np.ndarray, rhs_: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def _momenta(Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Q dq for a 2x3 Q of angular momenta, summed in order (numba's ``@`` calls BLAS through
+    scipy, whose import alone costs a process 0.3 s)."""
+    out = np.empty(2)
+    for i in range(2):
+        out[i] = Q[i, 0] * dq[0] + Q[i, 1] * dq[1] + Q[i, 2] * dq[2]
+    return out
+
+
+@njit(cache=True)
 def knee_strike(y: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Post-impact state of a knee strike (Eq. 3.4 from A.4/A.5): q unchanged, dq3+ = dq2+."""
     Q = angular_momenta_knee(y[:3], p)
-    rhs_ = Q @ y[3:]
+    rhs_ = _momenta(Q, y[3:])
     d1, d2 = _solve_locked(Q, rhs_)
     out = y.copy()
     out[3], out[4], out[5] = d1, d2, d2
@@ -349,7 +350,7 @@ def heel_strike(y: np.ndarray, p: np.ndarray) -> np.ndarray:
     conserved; the pre-impact walker is straight-legged (q3 = q2, dq3 = dq2).
     """
     Qm = angular_momenta_heel(y[:3], p)
-    rhs_ = Qm @ y[3:]
+    rhs_ = _momenta(Qm, y[3:])
     qp = np.array([y[1], y[0], y[0]])
     Qp = angular_momenta_knee(qp, p)  # about the new stance foot, new swing leg about the hip
     d1, d2 = _solve_locked(Qp, rhs_)

@@ -1,6 +1,6 @@
 """The hybrid walker as Python objects: configuration, the live :class:`Walker`, the step map.
 
-The compiled core (:mod:`.core`) does the work; this module holds the state between calls,
+The compiled core (:mod:`.core`, through :mod:`.kernels`) does the work; this module holds the state between calls,
 turns the core's buffers into :class:`Event` objects and dense-output samples, validates
 states, and supplies the terrain heights.
 """
@@ -15,8 +15,8 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from .pairs import LegPair
-from . import core as C
-from . import dynamics as D
+from . import _layout as L
+from . import kernels as K
 from .params import MODELS, WalkerParams, validate
 
 __all__ = [
@@ -57,22 +57,22 @@ class SimConfig:
 
     def int_array(self, clutch: Sequence[bool] = (True, True), record: bool = False) -> np.ndarray:
         """The core's integer configuration vector."""
-        c = np.zeros(C.N_CFGI, dtype=np.int64)
-        c[C.C_METHOD] = INTEGRATORS.index(self.integrator)
-        c[C.C_MODEL] = MODELS.index(self.model)
-        c[C.C_SCUFF] = SCUFF_POLICIES.index(self.scuff)
-        c[C.C_KNEE] = KNEE_MODES.index(self.knee_mode)
-        c[C.C_RECORD] = int(record)
-        c[C.C_CLUTCH0] = int(bool(clutch[0]))
-        c[C.C_CLUTCH1] = int(bool(clutch[1]))
+        c = np.zeros(L.N_CFGI, dtype=np.int64)
+        c[L.C_METHOD] = INTEGRATORS.index(self.integrator)
+        c[L.C_MODEL] = MODELS.index(self.model)
+        c[L.C_SCUFF] = SCUFF_POLICIES.index(self.scuff)
+        c[L.C_KNEE] = KNEE_MODES.index(self.knee_mode)
+        c[L.C_RECORD] = int(record)
+        c[L.C_CLUTCH0] = int(bool(clutch[0]))
+        c[L.C_CLUTCH1] = int(bool(clutch[1]))
         return c
 
     def float_array(self) -> np.ndarray:
         """The core's float configuration vector."""
-        f = np.empty(C.N_CFGF)
-        f[C.F_RTOL], f[C.F_ATOL] = self.rtol, self.atol
-        f[C.F_DT], f[C.F_DTMIN] = self.thesis_dt, self.thesis_dt_min
-        f[C.F_TMAX] = self.phase_time_limit
+        f = np.empty(L.N_CFGF)
+        f[L.F_RTOL], f[L.F_ATOL] = self.rtol, self.atol
+        f[L.F_DT], f[L.F_DTMIN] = self.thesis_dt, self.thesis_dt_min
+        f[L.F_TMAX] = self.phase_time_limit
         return f
 
 
@@ -85,7 +85,7 @@ class Phase(str, Enum):
     CAPPED = "capped"
 
 
-_PHASES = {D.UNLOCKED: Phase.UNLOCKED, D.LOCKED: Phase.LOCKED, D.FALLEN: Phase.FALLEN, D.CAPPED: Phase.CAPPED}
+_PHASES = {L.UNLOCKED: Phase.UNLOCKED, L.LOCKED: Phase.LOCKED, L.FALLEN: Phase.FALLEN, L.CAPPED: Phase.CAPPED}
 _PHASE_CODE = {v: k for k, v in _PHASES.items()}
 
 
@@ -99,8 +99,8 @@ class EventType(str, Enum):
     SCUFF = "scuff"
 
 
-_EVENT_TYPES = {C.EV_KNEE_STRIKE: EventType.KNEE_STRIKE, C.EV_KNEE_CAP: EventType.KNEE_CAP,
-                C.EV_HEEL_STRIKE: EventType.HEEL_STRIKE, C.EV_FALL: EventType.FALL, C.EV_SCUFF: EventType.SCUFF}
+_EVENT_TYPES = {L.EV_KNEE_STRIKE: EventType.KNEE_STRIKE, L.EV_KNEE_CAP: EventType.KNEE_CAP,
+                L.EV_HEEL_STRIKE: EventType.HEEL_STRIKE, L.EV_FALL: EventType.FALL, L.EV_SCUFF: EventType.SCUFF}
 
 
 class FallReason(str, Enum):
@@ -115,9 +115,9 @@ class FallReason(str, Enum):
     KNEE_BUCKLED = "knee_buckled"
 
 
-_REASONS = {C.R_NONE: FallReason.NONE, C.R_BENT_KNEE: FallReason.BENT_KNEE_HEEL_STRIKE, C.R_SCUFF: FallReason.SCUFF,
-            C.R_FORWARD: FallReason.FELL_FORWARD, C.R_BACKWARD: FallReason.FELL_BACKWARD,
-            C.R_TIMEOUT: FallReason.TIMEOUT, C.R_BUCKLE: FallReason.KNEE_BUCKLED}
+_REASONS = {L.R_NONE: FallReason.NONE, L.R_BENT_KNEE: FallReason.BENT_KNEE_HEEL_STRIKE, L.R_SCUFF: FallReason.SCUFF,
+            L.R_FORWARD: FallReason.FELL_FORWARD, L.R_BACKWARD: FallReason.FELL_BACKWARD,
+            L.R_TIMEOUT: FallReason.TIMEOUT, L.R_BUCKLE: FallReason.KNEE_BUCKLED}
 
 
 @dataclass(frozen=True)
@@ -296,8 +296,8 @@ def energies(q: np.ndarray, dq: np.ndarray, params: WalkerParams, foot_y: np.nda
     q = np.atleast_2d(np.asarray(q, dtype=np.float64))
     dq = np.atleast_2d(np.asarray(dq, dtype=np.float64))
     fy = np.broadcast_to(np.asarray(foot_y, dtype=np.float64), (q.shape[0],))
-    ke = np.array([D.kinetic_energy(np.ascontiguousarray(q[i]), np.ascontiguousarray(dq[i]), p) for i in range(q.shape[0])])
-    pe = np.array([D.potential_energy(np.ascontiguousarray(q[i]), p, float(fy[i])) for i in range(q.shape[0])])
+    ke = np.array([K.kinetic_energy(np.ascontiguousarray(q[i]), np.ascontiguousarray(dq[i]), p) for i in range(q.shape[0])])
+    pe = np.array([K.potential_energy(np.ascontiguousarray(q[i]), p, float(fy[i])) for i in range(q.shape[0])])
     return ke, pe
 
 
@@ -311,7 +311,7 @@ def points(q: np.ndarray, params: WalkerParams) -> dict[str, np.ndarray]:
     to the stance foot, x forward and y up (the true vertical)."""
     p = params.as_array()
     q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-    r = np.array([D.point_kinematics(np.ascontiguousarray(qi), p)[0] for qi in q]).reshape(-1, len(POINT_NAMES), 2)
+    r = np.array([K.point_kinematics(np.ascontiguousarray(qi), p)[0] for qi in q]).reshape(-1, len(POINT_NAMES), 2)
     return {name: r[:, i] for i, name in enumerate(POINT_NAMES)}
 
 
@@ -331,11 +331,11 @@ def slope_point(position: float, height: float, slope: float) -> tuple[float, fl
 def accelerations(q: np.ndarray, dq: np.ndarray, unlocked: np.ndarray, params: WalkerParams) -> np.ndarray:
     """Accelerations ddq (N, 3) of states q, dq (N, 3) from the equations of motion of each state's
     phase: three links (knee free) where ``unlocked`` (N,) is true, else two (knee locked)."""
-    k = D.constants(params.as_array())
+    k = K.constants(params.as_array())
     y = np.ascontiguousarray(np.hstack([np.atleast_2d(q), np.atleast_2d(dq)]), dtype=np.float64)
     out = np.empty((y.shape[0], 3))
     for i, (yi, free) in enumerate(zip(y, np.broadcast_to(unlocked, (y.shape[0],)))):
-        (D.accel_unlocked if free else D.accel_locked)(yi, k, out[i])
+        (K.accel_unlocked if free else K.accel_locked)(yi, k, out[i])
     return out
 
 
@@ -367,12 +367,12 @@ class Walker:
         self.params = validate(params, model=self.config.model)
         self.terrain = terrain or FlatTerrain()
         self._p = self.params.as_array()
-        self._k = D.constants(self._p)
+        self._k = K.constants(self._p)
         self._cfgf = self.config.float_array()
         self._clutch = [True, True]
-        self._segs_buf = np.empty((_SEG_CAP, C.N_SEG))
-        self._evs_buf = np.empty((_EV_CAP, C.N_EV))
-        self._span: np.ndarray = np.empty((0, C.N_SEG))
+        self._segs_buf = np.empty((_SEG_CAP, L.N_SEG))
+        self._evs_buf = np.empty((_EV_CAP, L.N_EV))
+        self._span: np.ndarray = np.empty((0, L.N_SEG))
         self._first_pair = LegPair(stance)
         self.reset(state, stance=stance)
 
@@ -392,19 +392,19 @@ class Walker:
         phase = state.phase
         if self.config.model == "compass":
             phase = Phase.LOCKED
-        self._st = np.zeros(C.N_STATE)
-        self._st[C.S_Y:C.S_Y + 6] = y
-        self._st[C.S_T] = float(time)
-        self._st[C.S_TPH] = float(time)
-        self._st[C.S_PHASE] = _PHASE_CODE[phase]
+        self._st = np.zeros(L.N_STATE)
+        self._st[L.S_Y:L.S_Y + 6] = y
+        self._st[L.S_T] = float(time)
+        self._st[L.S_TPH] = float(time)
+        self._st[L.S_PHASE] = _PHASE_CODE[phase]
         stance = self._first_pair if stance is None else LegPair(stance)
         self._pair0 = stance  # core stance id 0 is this pair
-        self._st[C.S_H] = 1e-3
+        self._st[L.S_H] = 1e-3
         self._terrain_next = 1
         self._terrain_window = self.terrain.heights(1, _TERRAIN_CHUNK)
-        self._st[C.S_ZCUR] = 0.0
-        self._st[C.S_ZPREV] = 0.0
-        self._span = np.empty((0, C.N_SEG))
+        self._st[L.S_ZCUR] = 0.0
+        self._st[L.S_ZPREV] = 0.0
+        self._span = np.empty((0, L.N_SEG))
 
     def validate_state(self, state: WalkerState | Mapping[str, float]) -> None:
         """Raise ValueError with the reason if ``state`` could not be passed to :meth:`reset`."""
@@ -425,7 +425,7 @@ class Walker:
             raise ValueError(f"state: knee hyperextended (q2 - q3 = {q2 - q3:.3g} rad < 0; the knee cap forbids it)")
         if (phase is Phase.LOCKED or self.config.model == "compass") and (abs(q2 - q3) > 1e-12 or abs(y[4] - y[5]) > 1e-12):
             raise ValueError("state: a locked knee needs q3 = q2 and dq3 = dq2")
-        d, _ahead = D.foot_height(y[:3], self._k)
+        d, _ahead = K.foot_height(y[:3], self._k)
         if self.config.scuff == "fall" and d < -1e-9:
             raise ValueError(f"state: the swing foot is {-d:.3g} m below the ground (scuff policy 'fall')")
 
@@ -442,7 +442,7 @@ class Walker:
     @property
     def phase(self) -> Phase:
         """Current phase."""
-        return _PHASES[int(self._st[C.S_PHASE])]
+        return _PHASES[int(self._st[L.S_PHASE])]
 
     @property
     def fallen(self) -> bool:
@@ -452,17 +452,17 @@ class Walker:
     @property
     def stance(self) -> LegPair:
         """The pair in stance."""
-        return self._pair(int(self._st[C.S_STANCE]))
+        return self._pair(int(self._st[L.S_STANCE]))
 
     @property
     def step(self) -> int:
         """Heel strikes since the last reset."""
-        return int(self._st[C.S_STEP])
+        return int(self._st[L.S_STEP])
 
     @property
     def time(self) -> float:
         """Simulation time, s."""
-        return float(self._st[C.S_T])
+        return float(self._st[L.S_T])
 
     @property
     def stance_foot(self) -> float:
@@ -472,11 +472,11 @@ class Walker:
     @property
     def stance_foot_xy(self) -> tuple[float, float]:
         """The stance foot's world (x, y), m: x horizontal forward, y up, from the first stance foot."""
-        return float(self._st[C.S_FX]), float(self._st[C.S_FY])
+        return float(self._st[L.S_FX]), float(self._st[L.S_FY])
 
     def energy(self) -> tuple[float, float]:
         """(kinetic, potential) energy now, J; potential relative to the initial stance foot's height."""
-        ke, pe = energies(self.q, self.dq, self.params, self._st[C.S_FY])
+        ke, pe = energies(self.q, self.dq, self.params, self._st[L.S_FY])
         return float(ke[0]), float(pe[0])
 
     def _pair(self, core_id: int) -> LegPair:
@@ -493,15 +493,15 @@ class Walker:
         self._clutch[core_id] = bool(engaged)
         if self.config.knee_mode != "clutch" or self.fallen:
             return
-        stance_id = int(self._st[C.S_STANCE])
-        ph = int(self._st[C.S_PHASE])
+        stance_id = int(self._st[L.S_STANCE])
+        ph = int(self._st[L.S_PHASE])
         if core_id == 1 - stance_id:
             y = self._st[0:6].copy()
-            if not engaged and ph == D.LOCKED:
-                self._st[C.S_PHASE] = D.CAPPED if C.flex_acceleration(y, self._k) < 0.0 else D.UNLOCKED
-                self._st[C.S_TPH] = self._st[C.S_T]
-            elif engaged and ph == D.CAPPED:
-                self._st[C.S_PHASE] = D.LOCKED
+            if not engaged and ph == L.LOCKED:
+                self._st[L.S_PHASE] = L.CAPPED if K.flex_acceleration(y, self._k) < 0.0 else L.UNLOCKED
+                self._st[L.S_TPH] = self._st[L.S_T]
+            elif engaged and ph == L.CAPPED:
+                self._st[L.S_PHASE] = L.LOCKED
 
     # -- integration ------------------------------------------------------------------------------
     def advance(self, t_end: float, *, dense: bool = True) -> list[Event]:
@@ -529,13 +529,13 @@ class Walker:
         # Read the configuration at every call: a caller may swap ``config`` (same model) between calls.
         cfgi = self.config.int_array(self._clutch, record=dense)
         self._cfgf = self.config.float_array()
-        if self.config.knee_mode == "clutch" and not self.fallen and not self._clutch[int(self._st[C.S_STANCE])]:
+        if self.config.knee_mode == "clutch" and not self.fallen and not self._clutch[int(self._st[L.S_STANCE])]:
             evs = self._evs_buf
-            n = C._fall(self._st, evs, 0, C.R_BUCKLE, float(self._st[C.S_T]), self._st[0:6].copy())
+            n = K._fall(self._st, evs, 0, L.R_BUCKLE, float(self._st[L.S_T]), self._st[0:6].copy())
             events.extend(self._events(evs[:n]))
         remaining = heels
         while True:
-            status, n_seg, n_ev, used = C.run(self._st, cfgi, self._cfgf, self._p, self._k, self._terrain_window,
+            status, n_seg, n_ev, used = K.run(self._st, cfgi, self._cfgf, self._p, self._k, self._terrain_window,
                                               t_end, remaining, self._segs_buf, self._evs_buf)
             if n_seg:
                 spans.append(self._segs_buf[:n_seg].copy())
@@ -547,30 +547,30 @@ class Walker:
                 self._terrain_window = np.concatenate([self._terrain_window[used:],
                                                        self.terrain.heights(self._terrain_next + len(self._terrain_window), used)])
                 self._terrain_next += used
-            if status in (C.ST_SEGFULL, C.ST_EVFULL, C.ST_TERRAIN):
+            if status in (L.ST_SEGFULL, L.ST_EVFULL, L.ST_TERRAIN):
                 continue
             break
-        if self.fallen and math.isfinite(t_end) and self._st[C.S_T] < t_end:
+        if self.fallen and math.isfinite(t_end) and self._st[L.S_T] < t_end:
             # Time moves on with the state frozen: a constant segment keeps sample() defined.
             if dense:
-                row = np.zeros(C.N_SEG)
-                row[C.G_T0], row[C.G_H], row[C.G_TEND] = self._st[C.S_T], t_end - self._st[C.S_T], t_end
-                row[C.G_FX], row[C.G_FY] = self._st[C.S_FX], self._st[C.S_FY]
-                row[C.G_STANCE], row[C.G_PHASE] = self._st[C.S_STANCE], D.FALLEN
-                row[C.G_Y0:C.G_Y0 + 6] = self._st[0:6]
+                row = np.zeros(L.N_SEG)
+                row[L.G_T0], row[L.G_H], row[L.G_TEND] = self._st[L.S_T], t_end - self._st[L.S_T], t_end
+                row[L.G_FX], row[L.G_FY] = self._st[L.S_FX], self._st[L.S_FY]
+                row[L.G_STANCE], row[L.G_PHASE] = self._st[L.S_STANCE], L.FALLEN
+                row[L.G_Y0:L.G_Y0 + 6] = self._st[0:6]
                 spans.append(row[None, :])
-            self._st[C.S_T] = t_end
-        self._span = np.concatenate(spans) if spans else np.empty((0, C.N_SEG))
+            self._st[L.S_T] = t_end
+        self._span = np.concatenate(spans) if spans else np.empty((0, L.N_SEG))
         return events
 
     def _events(self, rows: np.ndarray) -> list[Event]:
         out = []
         for r in rows.tolist():  # Python floats at once: one conversion per buffer, not per field
             out.append(Event(
-                type=_EVENT_TYPES[int(r[C.E_TYPE])], time=r[C.E_T], pair=self._pair(int(r[C.E_STANCE])),
-                step=int(r[C.E_STEP]), q_minus=tuple(r[C.E_YM:C.E_YM + 3]), dq_minus=tuple(r[C.E_YM + 3:C.E_YM + 6]),
-                q_plus=tuple(r[C.E_YP:C.E_YP + 3]), dq_plus=tuple(r[C.E_YP + 3:C.E_YP + 6]), energy_lost=r[C.E_LOSS],
-                reason=_REASONS[int(r[C.E_REASON])], stance_foot=(r[C.E_FX], r[C.E_FY]),
+                type=_EVENT_TYPES[int(r[L.E_TYPE])], time=r[L.E_T], pair=self._pair(int(r[L.E_STANCE])),
+                step=int(r[L.E_STEP]), q_minus=tuple(r[L.E_YM:L.E_YM + 3]), dq_minus=tuple(r[L.E_YM + 3:L.E_YM + 6]),
+                q_plus=tuple(r[L.E_YP:L.E_YP + 3]), dq_plus=tuple(r[L.E_YP + 3:L.E_YP + 6]), energy_lost=r[L.E_LOSS],
+                reason=_REASONS[int(r[L.E_REASON])], stance_foot=(r[L.E_FX], r[L.E_FY]),
             ))
         return out
 
@@ -583,24 +583,24 @@ class Walker:
         span = self._span
         if span.shape[0] == 0:
             raise ValueError("sample: the last advance integrated nothing or kept no dense output (dense=False)")
-        t0, t1 = span[0, C.G_T0], span[-1, C.G_TEND]
+        t0, t1 = span[0, L.G_T0], span[-1, L.G_TEND]
         bad = (t < t0 - 1e-12) | (t > t1 + 1e-12)
         if np.any(bad):
             raise ValueError(f"sample: time {t[bad][0]!r} outside the span just advanced [{t0!r}, {t1!r}]")
-        idx = np.clip(np.searchsorted(span[:, C.G_T0], t, side="right") - 1, 0, span.shape[0] - 1)
+        idx = np.clip(np.searchsorted(span[:, L.G_T0], t, side="right") - 1, 0, span.shape[0] - 1)
         y = np.empty((t.size, 6))
         tmp = np.empty(6)
         for n, (i, ti) in enumerate(zip(idx, t)):
             row = span[i]
-            h = row[C.G_H]
-            x = 0.0 if h == 0.0 else min(max((ti - row[C.G_T0]) / h, 0.0), (row[C.G_TEND] - row[C.G_T0]) / h)
-            C.dense_eval(np.ascontiguousarray(row[C.G_Y0:C.G_Y0 + 6]),
-                         np.ascontiguousarray(row[C.G_F:].reshape(C.N_POW, 6)), x, tmp)
+            h = row[L.G_H]
+            x = 0.0 if h == 0.0 else min(max((ti - row[L.G_T0]) / h, 0.0), (row[L.G_TEND] - row[L.G_T0]) / h)
+            K.dense_eval(np.ascontiguousarray(row[L.G_Y0:L.G_Y0 + 6]),
+                         np.ascontiguousarray(row[L.G_F:].reshape(L.N_POW, 6)), x, tmp)
             y[n] = tmp
-        ke, pe = energies(y[:, :3], y[:, 3:], self.params, span[idx, C.G_FY])
+        ke, pe = energies(y[:, :3], y[:, 3:], self.params, span[idx, L.G_FY])
         return Samples(t=t, q=y[:, :3], dq=y[:, 3:], kinetic=ke, potential=pe,
-                       stance=[self._pair(int(s)) for s in span[idx, C.G_STANCE]],
-                       phase=[_PHASES[int(ph)] for ph in span[idx, C.G_PHASE]])
+                       stance=[self._pair(int(s)) for s in span[idx, L.G_STANCE]],
+                       phase=[_PHASES[int(ph)] for ph in span[idx, L.G_PHASE]])
 
 
 # ----------------------------------------------------------------------------- the step map
@@ -618,8 +618,8 @@ class StepResult:
     @property
     def fall_reason(self) -> FallReason:
         """Why it fell (NONE if it walked)."""
-        falls = [r for r in self.events if int(r[C.E_TYPE]) == C.EV_FALL]
-        return _REASONS[int(falls[0][C.E_REASON])] if falls else FallReason.NONE
+        falls = [r for r in self.events if int(r[L.E_TYPE]) == L.EV_FALL]
+        return _REASONS[int(falls[0][L.E_REASON])] if falls else FallReason.NONE
 
 
 class StepMapper:
@@ -629,24 +629,24 @@ class StepMapper:
         self.params = validate(params, model=config.model)
         self.config = config
         self._p = params.as_array()
-        self._k = D.constants(self._p)
+        self._k = K.constants(self._p)
         self._cfgi = config.int_array(record=False)
         self._cfgf = config.float_array()
-        self._segs = np.empty((1, C.N_SEG))
-        self._evs = np.empty((_EV_CAP, C.N_EV))
+        self._segs = np.empty((1, L.N_SEG))
+        self._evs = np.empty((_EV_CAP, L.N_EV))
         self._terrain = np.zeros(2)
-        self._st = np.zeros(C.N_STATE)
+        self._st = np.zeros(L.N_STATE)
 
     def step(self, y0: np.ndarray, dz_next: float = 0.0, dz_prev: float = 0.0) -> StepResult:
         """One walking step from y0 (just after heel strike, knee free) to just after the next heel strike."""
         st = self._st
         st[:] = 0.0
         st[0:6] = y0
-        st[C.S_PHASE] = D.LOCKED if self.config.model == "compass" else D.UNLOCKED
-        st[C.S_H] = 1e-3
-        st[C.S_ZPREV] = dz_prev
+        st[L.S_PHASE] = L.LOCKED if self.config.model == "compass" else L.UNLOCKED
+        st[L.S_H] = 1e-3
+        st[L.S_ZPREV] = dz_prev
         self._terrain[0] = dz_next
-        status, _ns, n_ev, _u = C.run(st, self._cfgi, self._cfgf, self._p, self._k, self._terrain, math.inf, 1,
+        status, _ns, n_ev, _u = K.run(st, self._cfgi, self._cfgf, self._p, self._k, self._terrain, math.inf, 1,
                                       self._segs, self._evs)
-        ok = status == C.ST_HEELS and int(st[C.S_PHASE]) != D.FALLEN
+        ok = status == L.ST_HEELS and int(st[L.S_PHASE]) != L.FALLEN
         return StepResult(ok=ok, y=st[0:6].copy(), events=self._evs[:n_ev].copy())
