@@ -12,27 +12,34 @@ PACKAGE = "kw_walker"
 
 
 class InstallAndCompile(install):
-    """``setup.py install`` (what colcon runs), then the kernels compiled from the installed modules.
+    """``setup.py install`` (what colcon runs), then the kernels made ready in the installed copy.
 
-    numba keys its cache to the module's file (the ``__pycache__`` beside it, checked against the
-    file's time and size), so the cache filled in the source tree does not serve an install space:
-    without this, a node's first start from it compiles for about 10 s. The source tree's cache
-    files, if any, are copied first: setuptools keeps the modules' times, so numba takes the
-    entries that still match the installed modules and compiles the rest (20 s of CPU saved when
-    the source tree was used before). Skipped for a staged install (``--root``: a wheel, a
-    distribution package), whose files are copied again later.
+    The module of the kernels compiled ahead of time (``_kernels_aot_<hash>``, built in the source
+    tree by ``python -m kw_walker.aot``) is copied beside the installed modules: it is named after
+    their sources, so the copy serves the install space, and a stale one is said and not used.
+    numba keys its JIT cache to the module's file (the ``__pycache__`` beside it, checked against
+    the file's time and size), so the cache filled in the source tree does not serve an install
+    space: without a fill, a process from it that runs the JIT (no compiled module) compiles for
+    about 10 s. The source tree's cache files, if any, are copied first: setuptools keeps the
+    modules' times, so numba takes the entries that still match the installed modules and compiles
+    the rest (20 s of CPU saved when the source tree was used before). Skipped for a staged install
+    (``--root``: a wheel, a distribution package), whose files are copied again later.
     """
 
     def run(self) -> None:
-        """Install, then import the installed copy (its folder as the working folder, so that it,
-        not the source tree, is first on sys.path) and compile the kernels into its cache."""
+        """Install, copy the compiled kernels, then import the installed copy (its folder as the
+        working folder, so that it, not the source tree, is first on sys.path) and fill its JIT cache."""
         super().run()
         if self.root is None:
-            source_cache = Path(__file__).resolve().parent / PACKAGE / "__pycache__"
-            installed_cache = Path(self.install_lib) / PACKAGE / "__pycache__"
-            for cached in sorted(source_cache.glob("*.nb[ic]")):
-                installed_cache.mkdir(exist_ok=True)
-                shutil.copy2(cached, installed_cache / cached.name)
+            source = Path(__file__).resolve().parent / PACKAGE
+            installed = Path(self.install_lib) / PACKAGE
+            for old in installed.glob("_kernels_aot_*"):  # of an earlier install's sources
+                old.unlink()
+            for module in sorted(source.glob("_kernels_aot_*.so")):
+                shutil.copy2(module, installed / module.name)
+            for cached in sorted((source / "__pycache__").glob("*.nb[ic]")):
+                (installed / "__pycache__").mkdir(exist_ok=True)
+                shutil.copy2(cached, installed / "__pycache__" / cached.name)
             subprocess.run([sys.executable, "-c", f"import {PACKAGE}; {PACKAGE}.compile_kernels()"],
                            cwd=self.install_lib, check=True)
 
