@@ -103,6 +103,7 @@ def test_first_start_from_the_install_space_compiles_nothing(workspace: Path, in
     took = time.monotonic() - started
     node.stop_and_check()
     assert "walking" in node.log(), node.log()
+    assert "JIT" not in node.log()  # the compiled kernels were copied in and are current
     # Deterministic: no kernel was compiled (numba rewrites an index when it compiles); the time
     # is 1.2 s here against 13-18 s with an empty cache, so the bound has a margin for load.
     assert _kernel_cache(install) == cache
@@ -111,15 +112,20 @@ def test_first_start_from_the_install_space_compiles_nothing(workspace: Path, in
 
 @pytest.fixture
 def empty_kernel_cache(workspace: Path) -> Iterator[None]:
-    """The installed kw_walker's kernel cache moved aside for a test (a source edited since the
-    build, say), then put back."""
+    """The installed kw_walker's compiled kernels (the module compiled ahead of time and numba's
+    cache) moved aside for a test (a source edited since the build, say), then put back."""
     folder = next((workspace / "install" / "kw_walker" / "lib").glob("python3*/site-packages/kw_walker/__pycache__"))
     aside = folder.with_name("__pycache__.aside")
+    modules = sorted(folder.parent.glob("_kernels_aot_*"))
     folder.rename(aside)
+    for module in modules:
+        module.rename(aside / module.name)
     try:
         yield
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+        for module in modules:
+            (aside / module.name).rename(module)
         aside.rename(folder)
 
 
