@@ -157,9 +157,10 @@ def best_of(fn, repeat: int) -> float:
     return best
 
 
-def command_seconds(args: list[str], repeat: int, steps: int) -> tuple[float, float]:
+def command_seconds(args: list[str], repeat: int, steps: int, env: dict[str, str] | None = None
+                    ) -> tuple[float, float]:
     """(wall, CPU) time, s, each the best of ``repeat`` runs of ``kw_walker <args>`` in fresh
-    processes (the output is checked for the steps)."""
+    processes (the output is checked for the steps), in ``env`` if given."""
     cmd = [sys.executable, "-m", "kw_walker.cli", *args]
 
     def children_cpu() -> float:
@@ -168,7 +169,7 @@ def command_seconds(args: list[str], repeat: int, steps: int) -> tuple[float, fl
 
     def run() -> tuple[float, float]:
         t0, c0 = time.perf_counter(), children_cpu()
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout
         wall, cpu = time.perf_counter() - t0, children_cpu() - c0
         if not out.startswith(f"{steps} steps"):
             raise RuntimeError(f"{' '.join(cmd)}: unexpected output {out[:80]!r}")

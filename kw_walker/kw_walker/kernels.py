@@ -48,8 +48,8 @@ SOURCES: tuple[str, ...] = ("_layout.py", "_dop853_tableau.py", "dynamics.py", "
 MODULE_PREFIX = "_kernels_aot_"
 """The compiled module's name is this and the start of :func:`source_hash`."""
 
-__all__ = ["EXPORTS", "SOURCES", "MODULE_PREFIX", "KIND", "source_hash", "module_name", "module_path", "jit_kernels",
-           "using_jit", *EXPORTS]
+__all__ = ["EXPORTS", "SOURCES", "MODULE_PREFIX", "source_hash", "module_name", "module_path", "jit_kernels",
+           "load", "using_jit", *EXPORTS]
 
 _HERE = Path(__file__).resolve().parent
 _ENV = "KW_WALKER_KERNELS"
@@ -103,13 +103,22 @@ def _select() -> tuple[dict[str, Callable], str]:
         return jit_kernels(), "jit"
 
 
+def load() -> str:
+    """Choose the kernels now, if not done yet (and with the JIT, import and compile them); return
+    which ones run, "aot" or "jit". :mod:`.model` calls it at its import: a node's imports come
+    before rclpy takes over SIGINT, so a Ctrl-C during a compilation still ends the process."""
+    if "KIND" not in globals():
+        active, kind = _select()
+        globals().update(active, KIND=kind)  # the lookups that follow are plain attributes
+    return globals()["KIND"]
+
+
 def __getattr__(name: str) -> object:
-    """The kernels (and ``KIND``: which ones run, "aot" or "jit"), chosen at the first use of one:
-    importing this module (as :mod:`.aot` does to build) neither loads nor says anything."""
+    """The kernels (and ``KIND``: which ones run, "aot" or "jit"), chosen at the first use of one
+    (:func:`load`): importing this module (as :mod:`.aot` does to build) loads and says nothing."""
     if name not in EXPORTS and name != "KIND":
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    active, kind = _select()
-    globals().update(active, KIND=kind)  # the next lookups are plain attributes
+    load()
     return globals()[name]
 
 

@@ -19,6 +19,8 @@ from . import _layout as L
 from . import kernels as K
 from .params import MODELS, WalkerParams, validate
 
+K.load()  # the kernels chosen, and compiled if the JIT runs them, while the process imports
+
 __all__ = [
     "SimConfig", "Phase", "EventType", "FallReason", "Event", "Samples", "WalkerState", "Walker",
     "Terrain", "FlatTerrain", "RandomTerrain", "ProfileTerrain", "state_from_reduced", "reduced_from_state",
