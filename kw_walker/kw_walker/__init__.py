@@ -20,7 +20,8 @@ modules behind them are the library's own business:
   :func:`base_parameters`, ...); ``derivation``: :func:`derive`, the symbolic source of truth;
 - ``figures``: :func:`pyplot` (matplotlib on Agg) and :func:`save_figure`.
 
-Inside the library: ``dynamics`` and ``core`` (compiled kernels, the hybrid integrator),
+Inside the library: ``dynamics`` and ``core`` (compiled kernels, the hybrid integrator; ``kernels``
+runs them compiled ahead of time by ``aot``, else by numba's JIT; ``_layout`` holds their constants),
 ``sweep`` (local pool or Dask), ``basin``, ``terrain_mc``, ``metastability`` (the mean
 first-passage time by the stochastic step-to-step map), ``plots``, ``cli`` (``kw_walker``).
 
