@@ -5,7 +5,7 @@
 #   docker run --rm -it kneed-walker kw_topic list
 FROM python:3.11-slim-bookworm
 
-# Build tools for kw_msgs (cmake, g++), iproute2 and socat for the serial and CAN links.
+# Build tools for kw_msgs and tf2_msgs (cmake, g++), iproute2 and socat for the serial and CAN links.
 RUN apt-get update \
     && apt-get install -y --no-install-recommends cmake g++ make iproute2 socat \
     && rm -rf /var/lib/apt/lists/*
@@ -15,6 +15,7 @@ WORKDIR /opt/kneed_walker
 COPY requirements.txt requirements.in ./
 COPY scripts/ scripts/
 COPY msgs/ msgs/
+COPY fallback_msgs/ fallback_msgs/
 COPY kw_walker/ kw_walker/
 COPY kw_contract/ kw_contract/
 COPY kw_sim_node/ kw_sim_node/

@@ -7,9 +7,15 @@
   <maintainer email="maintainers@kneed-walker.invalid">Kneed walker maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- qos and node_support; topics, codes and joints need nothing. -->
+  <!-- qos and node_support; topics, codes, joints and frames need nothing. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- frame_msgs: /tf, /tf_static and the markers. -->
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
 
   <test_depend>kw_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>

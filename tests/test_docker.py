@@ -27,8 +27,8 @@ def test_the_image_installs_exactly_the_pins_through_the_setup():
     assert re.search(r"^FROM python:3\.11", DOCKERFILE, re.M)
     assert "(Python 3.11, Linux x86_64)" in (REPO / "requirements.txt").read_text().splitlines()[0]
     # Everything the setup builds from is copied in.
-    for path in ("msgs/", "kw_walker/", "kw_contract/", "kw_sim_node/", "kw_controller_node/", "kw_mocap_node/",
-                 "ros2_ws/src/", "scripts/"):
+    for path in ("msgs/", "fallback_msgs/", "kw_walker/", "kw_contract/", "kw_sim_node/", "kw_controller_node/",
+                 "kw_mocap_node/", "ros2_ws/src/", "scripts/"):
         assert re.search(rf"^COPY {re.escape(path)}", DOCKERFILE, re.M), path
 
 

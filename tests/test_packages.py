@@ -32,7 +32,8 @@ PROJECT = set(PACKAGES) | {"kw_msgs"}
 # module of the contract, the messages, and mocap's reader options (shared by the CLIs).
 PUBLIC = {"kw_walker": {"kw_walker"}, "kw_contract": {"kw_contract", "kw_contract.topics", "kw_contract.qos",
                                                       "kw_contract.codes", "kw_contract.joints",
-                                                      "kw_contract.node_support", "kw_contract.startup"},
+                                                      "kw_contract.node_support", "kw_contract.startup",
+                                                      "kw_contract.frames", "kw_contract.frame_msgs"},
           "kw_msgs": {"kw_msgs.msg", "kw_msgs.srv"}, "kw_mocap_node": {"kw_mocap_node.trial"}}
 
 

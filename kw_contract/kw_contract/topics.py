@@ -3,12 +3,15 @@
 Names are relative, as in ros2/demos: a node resolves them in its namespace, so
 ``--ros-args -r __ns:=/walker_a`` moves a whole stack to ``/walker_a/joint_states``,
 ``/walker_a/board/switches``, ..., and ``-r joint_states:=...`` remaps one name. Two names stay
-absolute on purpose:
+absolute on purpose, and so do tf's two:
 
 - ``/clock``: rclpy's time source (``use_sim_time``) subscribes to ``/clock`` and nothing else,
   so a simulated clock published anywhere else would reach no node;
 - ``/diagnostics``: by ROS convention one topic for the whole system, where an aggregator reads
-  every node's status (each status names its node, namespace included).
+  every node's status (each status names its node, namespace included);
+- ``/tf``, ``/tf_static``: tf2's listeners (RViz, Foxglove, tf2_ros) read these two names, and
+  frames are global to them. A stack moved to a namespace keeps publishing there unless remapped
+  (``-r /tf:=tf -r /tf_static:=tf_static`` puts them in its namespace, as multi-robot setups do).
 
 A topic's QoS is written here once, and every publisher and subscriber of the stack uses it
 (:func:`kw_contract.qos.qos`): reliable, keep last ``depth``; ``latched`` topics (states that a
@@ -24,7 +27,7 @@ from dataclasses import dataclass
 __all__ = [
     "Topic", "JOINT_STATES", "WALKER_STATE", "WALKER_EVENTS", "CLOCK", "ROBOT_DESCRIPTION", "BOARD_SWITCHES",
     "BOARD_CLUTCH_STATE", "CONTROLLER_STATE", "CONTROLLER_CLUTCH_COMMAND", "DIAGNOSTICS", "MOCAP_REPLAY_STATUS",
-    "MOCAP_PLANAR", "MOCAP_JOINT_STATES", "TOPICS", "WALKER_RESET", "WALKER_SET_STATE", "WALKER_PAUSE",
+    "MOCAP_PLANAR", "MOCAP_JOINT_STATES", "TF", "TF_STATIC", "WALKER_MARKERS", "TOPICS", "WALKER_RESET", "WALKER_SET_STATE", "WALKER_PAUSE",
     "WALKER_RESUME", "WALKER_STEP", "CONTROLLER_ARM", "CONTROLLER_DISARM", "CONTROLLER_RESET", "EMULATOR_STALL",
     "EMULATOR_RESET", "MOCAP_ESTIMATE", "SERVICES", "resolve",
 ]
@@ -68,9 +71,18 @@ MOCAP_PLANAR = Topic("mocap/planar", 1000)
 MOCAP_JOINT_STATES = Topic("mocap/joint_states", 1000)
 """sensor_msgs/JointState from kw_mocap_node: the same frames, the simulator's joint names."""
 
+TF = Topic("/tf", 100)
+"""tf2_msgs/TFMessage from kw_sim_node and kw_mocap_node: the walker's moving frames (:mod:`kw_contract.frames`);
+tf2's QoS for it (its TransformBroadcaster's: reliable, volatile, keep last 100)."""
+TF_STATIC = Topic("/tf_static", 1, latched=True)
+"""tf2_msgs/TFMessage from kw_sim_node and kw_mocap_node: the frames that never move, all in one message;
+tf2's QoS for it (its StaticTransformBroadcaster's: reliable, transient local, keep last 1)."""
+WALKER_MARKERS = Topic("walker/markers", 1, latched=True)
+"""visualization_msgs/MarkerArray from kw_sim_node and kw_mocap_node: slope, links, point masses, footprints."""
+
 TOPICS: tuple[Topic, ...] = (JOINT_STATES, WALKER_STATE, WALKER_EVENTS, CLOCK, ROBOT_DESCRIPTION, BOARD_SWITCHES,
                              BOARD_CLUTCH_STATE, CONTROLLER_STATE, CONTROLLER_CLUTCH_COMMAND, DIAGNOSTICS,
-                             MOCAP_PLANAR, MOCAP_JOINT_STATES)
+                             MOCAP_PLANAR, MOCAP_JOINT_STATES, TF, TF_STATIC, WALKER_MARKERS)
 
 # Services: std_srvs/Trigger unless said otherwise.
 WALKER_RESET = "walker/reset"

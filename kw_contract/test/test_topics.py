@@ -1,4 +1,4 @@
-"""Topic and service names: relative (but /clock and /diagnostics), valid, resolved as rcl does."""
+"""Topic and service names: relative (but /clock, /diagnostics and tf's), valid, resolved as rcl does."""
 from __future__ import annotations
 
 import pytest
@@ -9,10 +9,10 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 from kw_contract import topics
 from kw_contract.qos import qos
 
-ABSOLUTE = {"/clock", "/diagnostics"}
+ABSOLUTE = {"/clock", "/diagnostics", "/tf", "/tf_static"}
 
 
-def test_every_name_is_relative_but_clock_and_diagnostics() -> None:
+def test_every_name_is_relative_but_clock_diagnostics_and_tf() -> None:
     assert {t.name for t in topics.TOPICS if t.name.startswith("/")} == ABSOLUTE
     assert not [s for s in topics.SERVICES if s.startswith("/")]
     names = [t.name for t in topics.TOPICS] + list(topics.SERVICES)

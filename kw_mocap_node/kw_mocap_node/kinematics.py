@@ -30,7 +30,8 @@ from typing import Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from kw_contract.joints import LegPair, stance_swing
+from kw_contract.frames import Geometry, step_along_slope
+from kw_contract.joints import LegPair, joint_positions, stance_swing
 from kw_walker import PRESETS
 from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
@@ -309,6 +310,8 @@ class PlanarKinematics:
     cutoff: float | None
     holes: list[tuple[int, int]]
     """Inclusive ranges of frame numbers missing from the export (each one splits the derivatives)."""
+    slope: float
+    """The ramp angle (rad) the heel strikes were found with."""
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -339,5 +342,35 @@ def planar_kinematics(
         time=planar.time, frame=planar.frame, q=planar.q, dq=dq, ddq=ddq,
         model_q=mq, model_dq=mdq, model_ddq=mddq, stance=stance, segments=segments, events=events,
         plane_rotation=planar.plane_rotation, rate=planar.rate, source=planar.source, cutoff=cutoff,
-        holes=holes,
+        holes=holes, slope=slope,
     )
+
+
+def joint_angles(kin: PlanarKinematics) -> np.ndarray:
+    """(n, 4) joint positions per frame in ``kw_contract.joints.JOINT_NAMES`` order (rad): what
+    ``mocap/joint_states`` carries (NaN where a link is missing)."""
+    return np.array([joint_positions(q, LegPair(int(s))) for q, s in zip(kin.model_q, kin.stance)]).reshape(-1, 4)
+
+
+def stance_foot_places(kin: PlanarKinematics, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) the step of each frame (the changes of the stance pair before it) and (n,) the stance
+    foot's distance down the slope (m, from the first stance foot).
+
+    The capture measures angles, not where the feet are, so the feet are put where the walker's
+    geometry and the angles say: at each change of the stance pair the new stance foot is where
+    the last frame before it had the swing foot, projected on the slope line (the heel strike is
+    found where the feet are level with the slope). A frame with a link missing moves no foot.
+    """
+    positions = joint_angles(kin)
+    steps = np.zeros(len(kin), dtype=np.int64)
+    places = np.zeros(len(kin))
+    place = 0.0
+    for i in range(1, len(kin)):
+        steps[i] = steps[i - 1]
+        if kin.stance[i] != kin.stance[i - 1]:
+            steps[i] += 1
+            step = step_along_slope(geometry, positions[i - 1], int(kin.stance[i - 1]))
+            if math.isfinite(step):
+                place += step
+        places[i] = place
+    return steps, places

@@ -14,7 +14,11 @@ keep last 1000, see kw_contract.topics); ``header.stamp`` is the pass's start pl
 time. At the end of a pass the node logs the count of frames and the trial's report (gaps,
 frame numbers absent from the file, a dropped truncated row) and publishes them on
 ``/diagnostics`` (status ``kw_mocap_node: replay``); a file that fails is published there at
-level ERROR. A file from the start-up ``file`` parameter or the watch folder that cannot be
+level ERROR. The walker's frames go on ``/tf`` at every frame with no link missing (and its
+static ones on ``/tf_static`` at each pass's start), and its markers on ``walker/markers`` at
+``marker_rate`` Hz of capture time and at each change of the stance pair, built as the simulator
+builds them (:mod:`kw_contract.frames`, :mod:`kw_contract.frame_msgs`), with the default preset's
+lengths and the ``slope`` the file was loaded with. A file from the start-up ``file`` parameter or the watch folder that cannot be
 replayed is logged with the reason and skipped; the node keeps running, unless
 ``exit_when_done`` is set: then it exits 1 with the reason, or 0 once its last pass is done. The
 service works on the last file loaded; its interval is given in the capture time of the
@@ -25,6 +29,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from dataclasses import replace
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -34,15 +39,17 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions, joint_velocities
+from kw_contract import frame_msgs, frames
+from kw_contract.joints import JOINT_NAMES, LegPair, joint_velocities
 from kw_contract import topics
 from kw_contract.node_support import NodeFinished, Param, add_parameter_callbacks, declare_all, spin_node
 from kw_contract.qos import qos
 from kw_mocap_node.estimation import THESIS_FIXED_B1, THESIS_FIXED_MS, estimate, swing_samples
-from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, DEFAULT_SLOPE
+from kw_mocap_node.kinematics import DEFAULT_CUTOFF_HZ, DEFAULT_SLOPE, joint_angles, stance_foot_places
 from kw_mocap_node.planar import SkeletonMap, SkeletonMapError, load_skeleton_map
 from kw_mocap_node.trial import Trial, load_trial, resolve_map, without_defaults
 from kw_mocap_node.vicon import ViconFormatError
+from kw_walker import PRESETS
 
 NODE_NAME = "kw_mocap_node"
 FRAME_ID = "mocap_sagittal"
@@ -73,7 +80,11 @@ PARAMETERS = (
           "refusing the file"),
     Param("exit_when_done", False, "exit once the last pass ends (code 0), or when a file cannot be replayed "
           "(code 1, with the reason): for scripted replays such as kw_bringup mocap-replay"),
+    Param("marker_rate", 10.0, "walker/markers per second of capture time, Hz (and at each change of stance)",
+          limits=(0.1, 1000.0)),
 )
+GEOMETRY = frames.Geometry.of(PRESETS["default"])
+"""The lengths and masses the frames and markers are drawn with (the slope is each file's)."""
 
 
 class MocapNode(Node):
@@ -85,6 +96,8 @@ class MocapNode(Node):
         from kw_msgs.msg import PlanarKinematics
         from kw_msgs.srv import EstimateParameters
         from sensor_msgs.msg import JointState
+        from tf2_msgs.msg import TFMessage
+        from visualization_msgs.msg import MarkerArray
 
         self._PlanarKinematics, self._JointState = PlanarKinematics, JointState
         declare_all(self, PARAMETERS)
@@ -94,6 +107,9 @@ class MocapNode(Node):
         self._pub_joints = self.create_publisher(JointState, topics.MOCAP_JOINT_STATES.name,
                                                  qos(topics.MOCAP_JOINT_STATES))
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos(topics.DIAGNOSTICS))
+        self._pub_tf = self.create_publisher(TFMessage, topics.TF.name, qos(topics.TF))
+        self._pub_tf_static = self.create_publisher(TFMessage, topics.TF_STATIC.name, qos(topics.TF_STATIC))
+        self._pub_markers = self.create_publisher(MarkerArray, topics.WALKER_MARKERS.name, qos(topics.WALKER_MARKERS))
         self.create_service(EstimateParameters, topics.MOCAP_ESTIMATE, self._on_estimate)
 
         self._trial: Optional[Trial] = None   # the file being (or last) replayed
@@ -104,6 +120,13 @@ class MocapNode(Node):
         self._start_wall = 0.0                # monotonic time of the pass's first frame
         self._start_stamp = 0                 # node clock (ns) at the pass's start
         self._published = 0
+        self._geometry = GEOMETRY
+        self._positions = np.empty((0, 4))    # the file's joint positions per frame
+        self._steps = np.empty(0, dtype=np.int64)  # the step per frame (changes of stance before it)
+        self._foot_places = np.empty(0)       # the stance foot's place down the slope per frame
+        self._trail = frames.FootprintTrail()
+        self._marker_times = frames.Decimator(self.get_parameter("marker_rate").value)
+        self._tf_msg: Optional[TFMessage] = None
         self._seen: dict[str, tuple[int, int]] = {}   # watch folder: file -> (size, mtime_ns) once taken
         self._pending: dict[str, tuple[int, int]] = {}  # watch folder: size/mtime at the last poll
         self._timer = self.create_timer(TICK_S, self._tick)
@@ -167,6 +190,8 @@ class MocapNode(Node):
                 self._playing = False  # stop the current pass, start the new file
             elif p.name == "rate_factor" and self._playing:
                 self._restart_clock()
+            elif p.name == "marker_rate":
+                self._marker_times.restart(p.value)
 
     # --- replay -------------------------------------------------------------------------------
 
@@ -190,6 +215,9 @@ class MocapNode(Node):
                 return
         self._trial = trial
         self._playing = True
+        self._geometry = replace(GEOMETRY, slope=trial.kin.slope)
+        self._positions = joint_angles(trial.kin)
+        self._steps, self._foot_places = stance_foot_places(trial.kin, self._geometry)
         self._start_pass()
         self.get_logger().info(
             f"replaying {trial.path}: {len(trial.kin)} frames at {trial.kin.rate:g} Hz, plane rotation "
@@ -206,7 +234,8 @@ class MocapNode(Node):
 
     def _wait_for_acks(self) -> None:
         """Before exiting: every subscriber has every frame and status (reliable), or ACK_WAIT passed."""
-        for pub in (self._pub_planar, self._pub_joints, self._pub_diagnostics):
+        for pub in (self._pub_planar, self._pub_joints, self._pub_diagnostics, self._pub_tf, self._pub_tf_static,
+                    self._pub_markers):
             if not pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S)):
                 self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged within {ACK_WAIT_S:g} s")
 
@@ -222,6 +251,10 @@ class MocapNode(Node):
         self._published = 0
         self._start_wall = time.monotonic()
         self._start_stamp = self.get_clock().now().nanoseconds
+        self._trail = frames.FootprintTrail()
+        self._marker_times.restart()
+        self._pub_tf_static.publish(frame_msgs.tf_message(frames.static_transforms(self._geometry),
+                                                          self.get_clock().now().to_msg()))
 
     def _tick(self) -> None:
         if not self._playing:
@@ -259,11 +292,26 @@ class MocapNode(Node):
         js.header = msg.header
         js.name = list(JOINT_NAMES)
         stance = LegPair(int(kin.stance[i]))
-        js.position = [float(x) for x in joint_positions(kin.model_q[i], stance)]
+        positions = [float(x) for x in self._positions[i]]
+        js.position = positions
         js.velocity = [float(x) for x in joint_velocities(kin.model_dq[i], stance)]
         self._pub_planar.publish(msg)
         self._pub_joints.publish(js)
+        self._publish_frames(i, positions, stance, msg.header.stamp)
         self._published += 1
+
+    def _publish_frames(self, i: int, positions: list[float], stance: LegPair, stamp: Any) -> None:
+        """/tf of frame ``i`` (none with a link missing: tf refuses NaN), and the markers when due."""
+        if not all(map(math.isfinite, positions)):
+            return
+        place = float(self._foot_places[i])
+        transforms = frames.moving_transforms(self._geometry, positions, stance, place)
+        self._tf_msg = frame_msgs.tf_message(transforms, stamp, self._tf_msg)
+        self._pub_tf.publish(self._tf_msg)
+        changed = self._trail.update(int(self._steps[i]), stance, place)
+        t = float(self._trial.kin.time[i] - self._trial.kin.time[0])
+        if self._marker_times.due(t, force=changed):
+            self._pub_markers.publish(frame_msgs.markers(self._geometry, self._trail.footprints, stamp))
 
     def _finish(self) -> None:
         trial = self._trial

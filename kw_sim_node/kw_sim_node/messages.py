@@ -14,12 +14,14 @@ from typing import Optional
 from builtin_interfaces.msg import Time
 from kw_msgs.msg import GaitEvent, SwitchEvent, WalkerState as WalkerStateMsg
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
+from kw_contract import frame_msgs, frames
 from kw_contract.joints import JOINT_NAMES, joint_positions, joint_velocities
 from kw_sim_node.pacing import SamplePoint
 from kw_walker import Event, EventType, LegPair, Phase
 
-FRAME_ID = "slope"
+FRAME_ID = frames.SLOPE
 """The frame of /walker/state and /walker/events."""
 BOARD_FRAME_ID = "sim_board"
 """The frame of /board/switches: the simulated board."""
@@ -56,6 +58,14 @@ def joint_state(sample: SamplePoint, msg: Optional[JointState] = None) -> JointS
     msg.position = joint_positions(sample.q, sample.stance)
     msg.velocity = joint_velocities(sample.dq, sample.stance)
     return msg
+
+
+def transforms(sample: SamplePoint, geometry: frames.Geometry, msg: Optional[TFMessage] = None) -> TFMessage:
+    """``/tf`` at a sample: the walker's moving frames (kw_contract.frames) from its joints, its
+    stance pair and stance foot, stamped with its simulation time; into ``msg`` if given."""
+    moving = frames.moving_transforms(geometry, joint_positions(sample.q, sample.stance), sample.stance,
+                                      sample.foot_position, sample.foot_height)
+    return frame_msgs.tf_message(moving, stamp(sample.t), msg)
 
 
 def walker_state(sample: SamplePoint, msg: Optional[WalkerStateMsg] = None) -> WalkerStateMsg:

@@ -30,13 +30,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
-from kw_contract import topics as T
+from kw_contract import frame_msgs, frames, topics as T
 from kw_contract.node_support import Inbox, Param, add_parameter_callbacks, declare_all, spin_node
 from kw_contract.qos import qos
 from kw_sim_node import messages
 from kw_sim_node.pacing import (
-    FAST_CHUNK, MAX_CATCH_UP_CLUTCH, PacedLoop, PublishGrid, RealTimeClock, catch_up_limit, timeline,
+    FAST_CHUNK, MAX_CATCH_UP_CLUTCH, PacedLoop, PublishGrid, RealTimeClock, SamplePoint, catch_up_limit, timeline,
 )
 from kw_sim_node.urdf import walker_urdf
 from kw_walker import (
@@ -73,6 +75,11 @@ PARAMETERS = (
     Param("publish_rate", 1000.0, "samples per second of simulation time, Hz", limits=(1.0, 10000.0)),
     Param("real_time_factor", 1.0, "simulation time per wall time; 0: as fast as possible", limits=(0.0, 1000.0)),
     Param("publish_clock", True, "publish the simulation time on /clock"),
+    Param("tf_rate", 100.0, "/tf per second of simulation time, Hz: at the first sample at or after each "
+          "1/tf_rate s (every sample from publish_rate up) and at the first after each heel strike",
+          limits=(1.0, 10000.0)),
+    Param("marker_rate", 10.0, "walker/markers per second of simulation time, Hz, on the samples as /tf "
+          "(and at the first sample of each step)", limits=(0.1, 1000.0)),
     Param("terrain", "flat", "footstep heights: flat, random (normal, terrain_roughness), file (terrain_file)",
           choices=TERRAINS, read_only=True),
     Param("terrain_roughness", 0.0, "standard deviation of the random footstep heights, m", limits=(0.0, 0.1),
@@ -125,6 +132,18 @@ class SimNode(Node):
         self.pub_clock = self.create_publisher(Clock, T.CLOCK.name, qos(T.CLOCK))
         self.pub_description = self.create_publisher(String, T.ROBOT_DESCRIPTION.name, qos(T.ROBOT_DESCRIPTION))
         self.pub_description.publish(String(data=walker_urdf(self.params)))
+        # The walker's frames: the static ones once (transient local), the moving ones on samples.
+        self.geometry = frames.Geometry.of(self.params)
+        self.pub_tf = self.create_publisher(TFMessage, T.TF.name, qos(T.TF))
+        self.pub_tf_static = self.create_publisher(TFMessage, T.TF_STATIC.name, qos(T.TF_STATIC))
+        self.pub_markers = self.create_publisher(MarkerArray, T.WALKER_MARKERS.name, qos(T.WALKER_MARKERS))
+        self.pub_tf_static.publish(frame_msgs.tf_message(frames.static_transforms(self.geometry),
+                                                         messages.stamp(self.walker.time)))
+        self._tf_times = frames.Decimator(self._value("tf_rate"))
+        self._marker_times = frames.Decimator(self._value("marker_rate"))
+        self._tf_step: Optional[int] = None  # the step of the last /tf: a new one is published at once
+        self._trail = frames.FootprintTrail()
+        self._tf_msg: Optional[TFMessage] = None
         # The per-sample messages, each built at its first sample and then filled in place.
         self._joints_msg: Optional[JointState] = None
         self._state_msg: Optional[WalkerStateMsg] = None
@@ -240,6 +259,10 @@ class SimNode(Node):
         if names & {"publish_rate", "real_time_factor"}:
             self._restart_sampling()
             self._loop.set_period(self._tick_period())
+        if "tf_rate" in names:
+            self._tf_times.restart(self._value("tf_rate"))
+        if "marker_rate" in names:
+            self._marker_times.restart(self._value("marker_rate"))
 
     def _tick_period(self) -> float:
         rate = self._value("publish_rate")
@@ -285,9 +308,23 @@ class SimNode(Node):
                 if publish_clock:
                     messages.stamp(item.t, self._clock_msg.clock)
                     self.pub_clock.publish(self._clock_msg)
+                self._publish_frames(item)
         if self.walker.fallen and self._fall_wall_time is None:
             self._fall_wall_time = time.monotonic()
         return events
+
+    def _publish_frames(self, sample: SamplePoint) -> None:
+        """/tf and walker/markers at a sample, when due: at their rates, and at the first sample of
+        each step (after a heel strike or a reset the stance foot is another: a listener that
+        interpolates between two /tf across it is wrong for at most one sample period)."""
+        if self._tf_times.due(sample.t, force=sample.step != self._tf_step):
+            self._tf_msg = messages.transforms(sample, self.geometry, self._tf_msg)
+            self.pub_tf.publish(self._tf_msg)
+            self._tf_step = sample.step
+        stepped = self._trail.update(sample.step, sample.stance, sample.foot_position, sample.foot_height)
+        if self._marker_times.due(sample.t, force=stepped):
+            self.pub_markers.publish(frame_msgs.markers(self.geometry, self._trail.footprints,
+                                                        messages.stamp(sample.t)))
 
     def _publish_event(self, event: Event) -> None:
         self.pub_events.publish(messages.gait_event(event))

@@ -45,6 +45,18 @@
       <material name="inner"><color rgba="0.2 0.6 0.2 1"/></material>
     </visual>
   </link>
+  <link name="inner_foot">
+    <visual>
+      <origin xyz="0 -0.04 0"/>
+      <geometry><sphere radius="0.015"/></geometry>
+      <material name="inner"><color rgba="0.2 0.6 0.2 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0.04 0"/>
+      <geometry><sphere radius="0.015"/></geometry>
+      <material name="inner"><color rgba="0.2 0.6 0.2 1"/></material>
+    </visual>
+  </link>
   <link name="outer_thigh">
     <inertial>
       <origin xyz="0 0 -0.325"/>
@@ -79,6 +91,18 @@
       <material name="outer"><color rgba="0.2 0.3 0.8 1"/></material>
     </visual>
   </link>
+  <link name="outer_foot">
+    <visual>
+      <origin xyz="0 -0.16 0"/>
+      <geometry><sphere radius="0.015"/></geometry>
+      <material name="outer"><color rgba="0.2 0.3 0.8 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0.16 0"/>
+      <geometry><sphere radius="0.015"/></geometry>
+      <material name="outer"><color rgba="0.2 0.3 0.8 1"/></material>
+    </visual>
+  </link>
   <joint name="inner_hip" type="revolute">
     <parent link="hip"/>
     <child link="inner_thigh"/>
@@ -93,6 +117,11 @@
     <axis xyz="0 1 0"/>
     <limit lower="0.0" upper="2.5" effort="0" velocity="100"/>
   </joint>
+  <joint name="inner_sole" type="fixed">
+    <parent link="inner_shank"/>
+    <child link="inner_foot"/>
+    <origin xyz="0 0 -0.5"/>
+  </joint>
   <joint name="outer_hip" type="revolute">
     <parent link="hip"/>
     <child link="outer_thigh"/>
@@ -106,5 +135,10 @@
     <origin xyz="0 0 -0.5"/>
     <axis xyz="0 1 0"/>
     <limit lower="0.0" upper="2.5" effort="0" velocity="100"/>
+  </joint>
+  <joint name="outer_sole" type="fixed">
+    <parent link="outer_shank"/>
+    <child link="outer_foot"/>
+    <origin xyz="0 0 -0.5"/>
   </joint>
 </robot>

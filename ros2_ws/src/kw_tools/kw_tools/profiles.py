@@ -84,7 +84,7 @@ def _mocap_replay(args: argparse.Namespace) -> NodeSpec:
         params["skeleton_map"] = str(args.map.resolve())
     return NodeSpec("kw_mocap_node", ["kw_mocap_node"], topics.MOCAP_PLANAR.name, params,
                     late_parameters={"file": str(export)}, ends_run=True,
-                    streams=(topics.MOCAP_PLANAR.name, topics.MOCAP_JOINT_STATES.name))
+                    streams=(topics.MOCAP_PLANAR.name, topics.MOCAP_JOINT_STATES.name, topics.TF.name))
 
 
 def profile_stack(args: argparse.Namespace, run_dir: Path) -> Stack:
