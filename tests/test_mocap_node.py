@@ -1,5 +1,5 @@
 """kw_mocap_node as its own process: replay of a synthetic Vicon export (every frame once, in
-order, the generator's angles), the rate factor, parameter refusal, the watch folder with a
+order, the generator's angles; /tf putting the hip where the generator had it), the rate factor, parameter refusal, the watch folder with a
 malformed file, the estimation service against the parameters that generated the walk, SIGINT."""
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from harness import wait_until
+from kw_contract import frames, topics
 from kw_contract.joints import JOINT_NAMES, LegPair, joint_positions
+from kw_contract.qos import qos
 from kw_walker import PARAMETER_NAMES, WalkerParams, base_parameters
 from kw_mocap_node.estimation import relative_error
 from kw_mocap_node.synthetic import write_lab_export, write_synthetic_csv
@@ -30,14 +32,21 @@ class Listener:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
+        from tf2_msgs.msg import TFMessage
+
         self.client = client
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.planar: list = []
         self.joints: list = []
+        self.tf: list = []
+        self.tf_static: list = []
         self.arrival: list[float] = []
         self.subs = [
-            client.node.create_subscription(PlanarKinematics, "/mocap/planar", self._on_planar, qos),
-            client.node.create_subscription(JointState, "/mocap/joint_states", self.joints.append, qos),
+            client.node.create_subscription(PlanarKinematics, "/mocap/planar", self._on_planar, deep),
+            client.node.create_subscription(JointState, "/mocap/joint_states", self.joints.append, deep),
+            client.node.create_subscription(TFMessage, topics.TF.name, self.tf.append, deep),
+            client.node.create_subscription(TFMessage, topics.TF_STATIC.name, self.tf_static.append,
+                                            qos(topics.TF_STATIC)),
         ]
 
     def _on_planar(self, msg) -> None:
@@ -51,7 +60,7 @@ class Listener:
         self.client.spin_for(0.5)
 
     def clear(self) -> None:
-        self.planar.clear(), self.joints.clear(), self.arrival.clear()
+        self.planar.clear(), self.joints.clear(), self.tf.clear(), self.tf_static.clear(), self.arrival.clear()
 
 
 def set_parameter(client, name: str, value):
@@ -91,6 +100,29 @@ def check_pass(listener: Listener, walk, path: str) -> None:
     ref = np.array([joint_positions(walk.q[i], LegPair(int(walk.stance[i]))) for i in range(n)])
     assert far.sum() > 0.7 * n
     np.testing.assert_allclose(pos[far], ref[far], atol=1e-6)
+    check_frames(listener, walk, stamps, far)
+
+
+def _transform(t) -> frames.Transform:
+    """A geometry_msgs/TransformStamped as a planar transform (its rotation is a pitch about y)."""
+    r = t.transform.rotation
+    assert r.x == r.z == 0.0 and t.transform.translation.y == 0.0
+    return frames.Transform(t.header.frame_id, t.child_frame_id, t.transform.translation.x,
+                            t.transform.translation.z, 2.0 * np.arctan2(r.y, r.w))
+
+
+def check_frames(listener: Listener, walk, stamps: np.ndarray, far: np.ndarray) -> None:
+    """/tf at every frame's stamp (no link is missing), hanging from the static slope: the hip where
+    the generator had it, from the angles alone (within the feet's placement, a few mm a step)."""
+    assert [m.header.stamp for m in listener.joints] == [t.transforms[0].header.stamp for t in listener.tf]
+    static = [_transform(t) for t in listener.tf_static[-1].transforms]
+    assert static[0] == frames.Transform(frames.WORLD, frames.SLOPE, 0.0, 0.0, pytest.approx(walk.params.slope))
+    hips = np.array([frames.pose_in(static + [_transform(t) for t in m.transforms], frames.HIP, frames.WORLD)[:2]
+                     for m in listener.tf])
+    truth = walk.hip()  # x forward, y up, from the first stance foot: the world frame's x and z
+    steps = np.array([sum(1 for t, kind in walk.events if kind == "heel_strike" and t <= time) for time in walk.time])
+    error = np.linalg.norm(hips - truth, axis=1)
+    assert steps[-1] >= 1 and (error[far] <= 0.005 * steps[far] + 1e-6).all(), error[far].max()
 
 
 def test_replay_parameters_and_estimate(processes, ros_client, tmp_path: Path) -> None:

@@ -353,24 +353,28 @@ def joint_angles(kin: PlanarKinematics) -> np.ndarray:
 
 
 def stance_foot_places(kin: PlanarKinematics, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) the step of each frame (the changes of the stance pair before it) and (n,) the stance
-    foot's distance down the slope (m, from the first stance foot).
+    """(n,) the step of each frame (the heel strikes before it) and (n,) the stance foot's distance
+    down the slope (m, from the first stance foot).
 
     The capture measures angles, not where the feet are, so the feet are put where the walker's
-    geometry and the angles say: at each change of the stance pair the new stance foot is where
-    the last frame before it had the swing foot, projected on the slope line (the heel strike is
-    found where the feet are level with the slope). A frame with a link missing moves no foot.
+    geometry and the angles say: at each heel strike the stance foot moves by the landing foot's
+    distance from the standing one along the slope, extrapolated to the strike's time from the two
+    frames before it (the collision changes the feet's velocities: a line across it would not
+    hold). A step with a link missing before it moves no foot.
     """
     positions = joint_angles(kin)
     steps = np.zeros(len(kin), dtype=np.int64)
     places = np.zeros(len(kin))
-    place = 0.0
-    for i in range(1, len(kin)):
-        steps[i] = steps[i - 1]
-        if kin.stance[i] != kin.stance[i - 1]:
-            steps[i] += 1
-            step = step_along_slope(geometry, positions[i - 1], int(kin.stance[i - 1]))
-            if math.isfinite(step):
-                place += step
-        places[i] = place
+    for event in kin.events:
+        k = event.index
+        if event.kind != HEEL_STRIKE or not 0 < k < len(kin):
+            continue
+        stance = int(kin.stance[k - 1])
+        step = step_along_slope(geometry, positions[k - 1], stance)
+        if k >= 2 and kin.stance[k - 2] == stance:
+            earlier = step_along_slope(geometry, positions[k - 2], stance)
+            step += (step - earlier) * (event.time - kin.time[k - 1]) / (kin.time[k - 1] - kin.time[k - 2])
+        steps[k:] += 1
+        if math.isfinite(step):
+            places[k:] += step
     return steps, places

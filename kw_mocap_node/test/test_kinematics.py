@@ -14,6 +14,7 @@ from kw_mocap_node.kinematics import (
     differentiate,
     lowpass,
     resample,
+    stance_foot_places,
 )
 from kw_mocap_node.synthetic import simulate_walk, write_synthetic_csv
 from kw_mocap_node.trial import load_trial
@@ -132,3 +133,23 @@ def test_the_slope_moves_each_heel_strike_to_its_own_crossing(trial: tuple[Path,
     shift = np.array(found[: len(true)]) - np.array(true[: len(found)])
     assert np.all(np.abs(shift) > 1.0 / kin.rate), shift
     assert np.all(np.sign(shift) == (1.0 if slope > DEFAULT_SLOPE else -1.0)), shift
+
+
+def test_the_stance_foot_moves_by_each_measured_step(trial: tuple[Path, object]) -> None:
+    """The feet placed from the angles alone land where the simulation put them (its stance foot
+    per frame, ``walk.foot``, down the slope), within a millimetre per step (0.2 to 0.6 mm
+    measured): the step extrapolated to the strike over the last 5 ms frame before it."""
+    from kw_contract.frames import Geometry
+    from kw_walker import down_slope
+
+    path, walk = trial
+    kin = load_trial(str(path), cutoff=None).kin
+    steps, places = stance_foot_places(kin, Geometry.of(walk.params))
+    heels = [e.index for e in kin.events if e.kind == HEEL_STRIKE]
+    assert len(heels) == 3 and list(np.flatnonzero(np.diff(steps)) + 1) == heels and steps[-1] == 3
+    expected = np.array([down_slope(foot, walk.params.slope) for foot in walk.foot])
+    same = kin.stance == walk.stance  # the frame just at a strike may be taken either side
+    assert same.sum() >= len(kin) - 3
+    error = np.abs(places[same] - expected[same])
+    assert (error <= 1e-3 * steps[same] + 1e-9).all(), error.max()
+    assert expected[-1] > 1.0  # three steps of about 0.47 m
