@@ -1,5 +1,7 @@
 """kw_bringup as a user runs it: each simulated profile for a few seconds, its summary and its
-recording; and a node that dies makes the bringup exit non-zero, naming it."""
+recording (hil-serial's also read for the walker's frames: /tf at the joint states' stamps equal
+to the transforms of those joint angles); and a node that dies makes the bringup exit non-zero,
+naming it."""
 from __future__ import annotations
 
 import json
@@ -69,6 +71,8 @@ def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, pro
     assert topics.get("/joint_states", 0) >= 2000 and topics.get("/walker/events", 0) >= 8
     if profile != "sim":
         assert topics.get("/board/clutch_state", 0) >= 8 and topics.get("/controller/clutch_command", 0) >= 8
+    if profile == "hil-serial":
+        _check_the_recorded_frames(run_dir / "recording.mcap")
     assert (run_dir / "summary.png").stat().st_size > 10_000
     # The first seconds of the walk, animated from the recorded states: a frame per slot of the
     # frame grid that holds a recorded state (a recorder that matched late holds fewer seconds).
@@ -85,6 +89,79 @@ def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, pro
         # (+-1: a state just at the end of the animated seconds falls either side by rounding)
         assert abs(gif.n_frames - len(slots)) <= 1 and len(slots) >= 30 and gif.size == (512, 320), (gif.n_frames,
                                                                                                       len(slots))
+
+
+def _stamp(msg) -> int:
+    return msg.sec * 1_000_000_000 + msg.nanosec
+
+
+def _check_the_recorded_frames(recording: Path) -> None:
+    """/tf, /tf_static, walker/markers and /robot_description in the recording, read by an
+    independent reader (rosbags, with the definitions the bag carries): their types hash as
+    upstream Kilted's, every /tf is at a joint state's stamp (and a /clock time) and equals the
+    transforms of that joint state's angles with the stance pair and foot of walker/state then."""
+    import xml.etree.ElementTree as ET
+
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from kw_contract import frames
+    from kw_sim_node.urdf import walker_urdf
+    from kw_walker import preset
+
+    kilted = get_typestore(Stores.ROS2_KILTED)
+    with open(recording, "rb") as stream:
+        channels = make_reader(stream).get_summary().channels.values()
+    hashes = {c.topic: c.metadata["topic_type_hash"] for c in channels}
+    for topic, type_name in (("/tf", "tf2_msgs/msg/TFMessage"), ("/tf_static", "tf2_msgs/msg/TFMessage"),
+                             ("/walker/markers", "visualization_msgs/msg/MarkerArray")):
+        assert hashes[topic] == kilted.hash_rihs01(type_name), topic
+    wanted = ["/tf", "/tf_static", "/walker/markers", "/robot_description", "/joint_states", "/walker/state", "/clock"]
+    got: dict[str, list] = {topic: [] for topic in wanted}
+    with AnyReader([recording]) as reader:
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection, _time, data in reader.messages(connections=connections):
+            got[connection.topic].append(reader.deserialize(data, connection.msgtype))
+    params = preset("default")
+    geometry = frames.Geometry.of(params)
+    assert len(got["/robot_description"]) == 1 and got["/robot_description"][0].data == walker_urdf(params)
+    links = {link.get("name") for link in ET.fromstring(got["/robot_description"][0].data).findall("link")}
+    assert len(got["/tf_static"]) == 1
+    static = [(t.header.frame_id, t.child_frame_id, t.transform.translation.z, t.transform.rotation.y)
+              for t in got["/tf_static"][0].transforms]
+    assert static == [(t.parent, t.child, t.z, t.quaternion()[1]) for t in frames.static_transforms(geometry)]
+    joints = {_stamp(m.header.stamp): m for m in got["/joint_states"]}
+    states = {_stamp(m.header.stamp): m for m in got["/walker/state"]}
+    clock = {_stamp(m.clock) for m in got["/clock"]}
+    tf = got["/tf"]
+    assert len(tf) >= 300, len(tf)  # 100 Hz of simulation time, for the seconds recorded
+    for msg in tf:
+        t = _stamp(msg.transforms[0].header.stamp)
+        assert {_stamp(x.header.stamp) for x in msg.transforms} == {t} and t in joints and t in states and t in clock
+        state = states[t]
+        expected = frames.moving_transforms(geometry, list(joints[t].position), state.stance_pair,
+                                            state.stance_foot_position, state.stance_foot_height)
+        assert [(x.header.frame_id, x.child_frame_id) for x in msg.transforms] == [(e.parent, e.child) for e in expected]
+        for x, e in zip(msg.transforms, expected):
+            r, v = x.transform.rotation, x.transform.translation
+            assert (v.x, v.y, v.z) == pytest.approx((e.x, 0.0, e.z), abs=1e-12)
+            assert (r.x, r.y, r.z, r.w) == pytest.approx(e.quaternion(), abs=1e-12)
+    assert {x.child_frame_id for x in tf[0].transforms + got["/tf_static"][0].transforms} - {
+        frames.SLOPE, frames.STANCE_FOOT} == links
+    # At least one /tf per 10 ms of simulation time, and one at the first joint state of each step.
+    stamps = sorted(_stamp(m.transforms[0].header.stamp) for m in tf)
+    assert max(b - a for a, b in zip(stamps, stamps[1:])) <= 10_000_000
+    firsts = [t for (t, s), (_, before) in zip(sorted(states.items())[1:], sorted(states.items()))
+              if s.step_index != before.step_index]
+    assert len(firsts) >= 5 and set(firsts) <= set(stamps)
+    # The markers: the last footprint is the stance foot of walker/state at the markers' stamp.
+    markers = got["/walker/markers"]
+    assert len(markers) >= 30
+    for array in markers[-5:]:
+        prints = next(m for m in array.markers if m.ns == "footprints")
+        state = states[_stamp(prints.header.stamp)]
+        assert prints.points[-1].x == pytest.approx(state.stance_foot_position, abs=1e-12)
 
 
 def _lab_export_and_map(processes, tmp_path: Path) -> tuple[Path, Path, list[int]]:

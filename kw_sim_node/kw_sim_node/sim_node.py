@@ -75,11 +75,11 @@ PARAMETERS = (
     Param("publish_rate", 1000.0, "samples per second of simulation time, Hz", limits=(1.0, 10000.0)),
     Param("real_time_factor", 1.0, "simulation time per wall time; 0: as fast as possible", limits=(0.0, 1000.0)),
     Param("publish_clock", True, "publish the simulation time on /clock"),
-    Param("tf_rate", 100.0, "/tf per second of simulation time, Hz: at the first sample at or after each "
-          "1/tf_rate s (every sample from publish_rate up) and at the first after each heel strike",
+    Param("tf_rate", 100.0, "/tf per second of simulation time, Hz: on the first sample at or after each "
+          "1/tf_rate s (every sample when at least publish_rate), and on the first sample of each step",
           limits=(1.0, 10000.0)),
-    Param("marker_rate", 10.0, "walker/markers per second of simulation time, Hz, on the samples as /tf "
-          "(and at the first sample of each step)", limits=(0.1, 1000.0)),
+    Param("marker_rate", 10.0, "walker/markers per second of simulation time, Hz: picked from the samples as /tf "
+          "is (and on the first sample of each step)", limits=(0.1, 1000.0)),
     Param("terrain", "flat", "footstep heights: flat, random (normal, terrain_roughness), file (terrain_file)",
           choices=TERRAINS, read_only=True),
     Param("terrain_roughness", 0.0, "standard deviation of the random footstep heights, m", limits=(0.0, 0.1),
