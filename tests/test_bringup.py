@@ -134,8 +134,12 @@ def _check_the_recorded_frames(recording: Path) -> None:
     joints = {_stamp(m.header.stamp): m for m in got["/joint_states"]}
     states = {_stamp(m.header.stamp): m for m in got["/walker/state"]}
     clock = {_stamp(m.clock) for m in got["/clock"]}
-    tf = got["/tf"]
-    assert len(tf) >= 300, len(tf)  # 100 Hz of simulation time, for the seconds recorded
+    # The recorder subscribes to each topic as it discovers it: compare where all were recorded.
+    first = max(min(joints), min(states), min(clock), min(_stamp(m.transforms[0].header.stamp) for m in got["/tf"]))
+    last = min(max(joints), max(states), max(clock))
+    tf = [m for m in got["/tf"] if first <= _stamp(m.transforms[0].header.stamp) <= last]
+    span = (last - first) * 1e-9  # s of simulation time
+    assert span > 3.0 and len(tf) >= 100 * span - 1, (len(tf), span)  # 100 Hz of simulation time
     for msg in tf:
         t = _stamp(msg.transforms[0].header.stamp)
         assert {_stamp(x.header.stamp) for x in msg.transforms} == {t} and t in joints and t in states and t in clock
@@ -153,12 +157,12 @@ def _check_the_recorded_frames(recording: Path) -> None:
     stamps = sorted(_stamp(m.transforms[0].header.stamp) for m in tf)
     assert max(b - a for a, b in zip(stamps, stamps[1:])) <= 10_000_000
     firsts = [t for (t, s), (_, before) in zip(sorted(states.items())[1:], sorted(states.items()))
-              if s.step_index != before.step_index]
-    assert len(firsts) >= 5 and set(firsts) <= set(stamps)
+              if s.step_index != before.step_index and first <= t <= last]
+    assert len(firsts) >= 5 and set(firsts) <= set(stamps) and len(tf) <= 100 * span + len(firsts) + 2
     # The markers: the last footprint is the stance foot of walker/state at the markers' stamp.
-    markers = got["/walker/markers"]
-    assert len(markers) >= 30
-    for array in markers[-5:]:
+    markers = [m for m in got["/walker/markers"] if first <= _stamp(m.markers[0].header.stamp) <= last]
+    assert 10 * span - 1 <= len(markers) <= 10 * span + len(firsts) + 2, (len(markers), span, len(firsts))
+    for array in markers:
         prints = next(m for m in array.markers if m.ns == "footprints")
         state = states[_stamp(prints.header.stamp)]
         assert prints.points[-1].x == pytest.approx(state.stance_foot_position, abs=1e-12)

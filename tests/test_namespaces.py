@@ -72,6 +72,11 @@ def _ros_args(namespace: str, *params: str) -> list[str]:
     return ["--ros-args", "-r", f"__ns:={namespace}", *(a for p in params for a in ("-p", p))]
 
 
+# tf's topics are absolute (tf2's listeners read /tf): two stacks in one domain move theirs into
+# their namespaces by remapping, as docs/sim_node.md says.
+TF_REMAPS = ["-r", f"{topics.TF.name}:=tf", "-r", f"{topics.TF_STATIC.name}:=tf_static"]
+
+
 def test_two_stacks_in_one_domain_hear_only_themselves(processes, ros_client) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
@@ -91,7 +96,8 @@ def test_two_stacks_in_one_domain_hear_only_themselves(processes, ros_client) ->
     # Scuffs ignored: a robot set down before its controller is armed takes its first steps with
     # both knees locked (a compass gait), until the controller syncs on a heel strike.
     sims = {ns: processes.start(f"sim{ns.replace('/', '_')}", "kw_sim_node",
-                                *_ros_args(ns, "knee_mode:=clutch", "publish_clock:=false", f"publish_rate:={rate}"))
+                                *_ros_args(ns, "knee_mode:=clutch", "publish_clock:=false", f"publish_rate:={rate}"),
+                                *TF_REMAPS)
             for ns, rate in STACKS.items()}
     for ns, view in views.items():
         ros_client.spin_until(lambda: bool(view.controller) and view.controller[-1].link_up, TIMEOUT,
@@ -149,11 +155,16 @@ def test_two_stacks_in_one_domain_hear_only_themselves(processes, ros_client) ->
                     f"{name} subscribed by {info.node_namespace}/{info.node_name}"
         published = {t.name for t in STACK_TOPICS if graph.count_publishers(view.name(t.name))}
         assert published == {"joint_states", "walker/state", "walker/events", "robot_description", "board/switches",
-                             "board/clutch_state", "controller/state", "controller/clutch_command"}, published
+                             "board/clutch_state", "controller/state", "controller/clutch_command",
+                             "walker/markers"}, published
+        for name in ("tf", "tf_static"):  # remapped into the namespace
+            assert [i.node_namespace for i in graph.get_publishers_info_by_topic(view.name(name))] == [ns], name
     for topic in STACK_TOPICS:  # nothing of either stack in the root namespace
         name = topics.resolve(topic.name)
         assert not graph.get_publishers_info_by_topic(name) and not graph.get_subscriptions_info_by_topic(name), name
     assert not clock, "a simulator published /clock"
+    assert not graph.get_publishers_info_by_topic(topics.TF.name) and not graph.get_publishers_info_by_topic(
+        topics.TF_STATIC.name), "a remapped simulator published /tf"
     # /diagnostics is shared by design: each status says whose it is.
     owners = {status.name.split(": ")[0] for array in diagnostics for status in array.status}
     assert owners == {f"{ns.strip('/')}/kw_controller_node" for ns in STACKS}, owners

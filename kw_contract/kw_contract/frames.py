@@ -207,14 +207,17 @@ class FootprintTrail:
         self.footprints: list[Footprint] = []
 
     def update(self, step: int, pair: int, position: float, height: float = 0.0) -> bool:
-        """Take the stance foot of step ``step``; True if the trail changed (a new step, or a
-        reset: a step number lower than the last one starts a new trail)."""
+        """Take the stance foot of step ``step``; True if the trail changed: a new step, a reset (a
+        step number lower than the last one starts a new trail), or the last step's foot set
+        elsewhere (a reset that kept the step number)."""
+        footprint = Footprint(step, LegPair(pair), position, height)
         last: Optional[Footprint] = self.footprints[-1] if self.footprints else None
-        if last is not None and step == last.step:
-            return False
-        if last is not None and step < last.step:
-            self.footprints.clear()
-        self.footprints.append(Footprint(step, LegPair(pair), position, height))
+        if (last is not None and (last.step, last.pair) == (step, footprint.pair)
+                and abs(last.position - position) <= 1e-9 and abs(last.height - height) <= 1e-9):
+            return False  # the same foot (a place computed another way may differ in its last bits)
+        if last is not None and step <= last.step:
+            del self.footprints[next(i for i, f in enumerate(self.footprints) if f.step >= step):]
+        self.footprints.append(footprint)
         del self.footprints[:-self.size]
         return True
 

@@ -68,6 +68,8 @@ def test_the_footprint_trail_takes_each_step_once_and_starts_again_at_a_reset() 
     assert [f.step for f in trail.footprints] == [2, 3, 4]
     assert trail.update(0, LegPair.INNER, 0.0)  # a reset numbers the steps from 0 again
     assert [(f.step, f.pair) for f in trail.footprints] == [(0, LegPair.INNER)]
+    assert trail.update(0, LegPair.OUTER, 0.0)  # a reset at step 0 onto the other pair
+    assert [(f.step, f.pair) for f in trail.footprints] == [(0, LegPair.OUTER)]
 
 
 def test_the_decimator_picks_the_first_instant_at_or_after_each_period() -> None:
