@@ -86,3 +86,14 @@ def test_the_decimator_picks_the_first_instant_at_or_after_each_period() -> None
     assert [decimator.due(t, force=t == 0.05) for t in (0.0, 0.05, 0.09, 0.1)] == [True, True, False, True]
     decimator.restart(1.0)
     assert decimator.due(0.11) and not decimator.due(0.5) and decimator.due(1.0)
+
+
+def test_the_frames_need_nothing_of_ros() -> None:
+    """The pure cores import kw_contract.frames: it must load no ROS module (nor the messages)."""
+    import subprocess
+    import sys
+
+    probe = ("import sys, kw_contract.frames; print(sorted(m for m in sys.modules if m.split('.')[0] in "
+             "{'rclpy', 'rosidl_parser', 'tf2_msgs', 'visualization_msgs', 'geometry_msgs', 'builtin_interfaces'}))")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    assert run.stdout.strip() == "[]", run.stdout
