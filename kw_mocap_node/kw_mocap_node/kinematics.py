@@ -30,7 +30,8 @@ from typing import Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from kw_contract.joints import LegPair, stance_swing
+from kw_contract.frames import Geometry, step_along_slope
+from kw_contract.joints import LegPair, joint_positions, stance_swing
 from kw_walker import PRESETS
 from kw_mocap_node.planar import LINK_INDEX, PlanarData
 
@@ -309,6 +310,8 @@ class PlanarKinematics:
     cutoff: float | None
     holes: list[tuple[int, int]]
     """Inclusive ranges of frame numbers missing from the export (each one splits the derivatives)."""
+    slope: float
+    """The ramp angle (rad) the heel strikes were found with."""
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -339,5 +342,39 @@ def planar_kinematics(
         time=planar.time, frame=planar.frame, q=planar.q, dq=dq, ddq=ddq,
         model_q=mq, model_dq=mdq, model_ddq=mddq, stance=stance, segments=segments, events=events,
         plane_rotation=planar.plane_rotation, rate=planar.rate, source=planar.source, cutoff=cutoff,
-        holes=holes,
+        holes=holes, slope=slope,
     )
+
+
+def joint_angles(kin: PlanarKinematics) -> np.ndarray:
+    """(n, 4) joint positions per frame in ``kw_contract.joints.JOINT_NAMES`` order (rad): what
+    ``mocap/joint_states`` carries (NaN where a link is missing)."""
+    return np.array([joint_positions(q, LegPair(int(s))) for q, s in zip(kin.model_q, kin.stance)]).reshape(-1, 4)
+
+
+def stance_foot_places(kin: PlanarKinematics, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) the step of each frame (the heel strikes before it) and (n,) the stance foot's distance
+    down the slope (m, from the first stance foot).
+
+    The capture measures angles, not where the feet are, so the feet are put where the walker's
+    geometry and the angles say: at each heel strike the stance foot moves by the landing foot's
+    distance from the standing one along the slope, extrapolated to the strike's time from the two
+    frames before it (the collision changes the feet's velocities: a line across it would not
+    hold). A step with a link missing before it moves no foot.
+    """
+    positions = joint_angles(kin)
+    steps = np.zeros(len(kin), dtype=np.int64)
+    places = np.zeros(len(kin))
+    for event in kin.events:
+        k = event.index
+        if event.kind != HEEL_STRIKE or not 0 < k < len(kin):
+            continue
+        stance = int(kin.stance[k - 1])
+        step = step_along_slope(geometry, positions[k - 1], stance)
+        if k >= 2 and kin.stance[k - 2] == stance:
+            earlier = step_along_slope(geometry, positions[k - 2], stance)
+            step += (step - earlier) * (event.time - kin.time[k - 1]) / (kin.time[k - 1] - kin.time[k - 2])
+        steps[k:] += 1
+        if math.isfinite(step):
+            places[k:] += step
+    return steps, places
