@@ -277,10 +277,10 @@ def test_a_viewer_watches_the_stack_through_the_bridge(processes, ros_client):
 
         # Excluded topics were never advertised, though published all along.
         assert [topic for topic in EXCLUDED if any(c["topic"] == topic for c in viewer.advertised.values())] == []
-        # Every topic of the layout is served (the markers once the simulator publishes them).
+        # Every topic of the layout is served.
         layout = json.loads((REPO / "docs" / "foxglove" / "kw_walker.json").read_text())
         served = {c["topic"] for c in viewer.advertised.values()}
-        assert layout_topics(layout) - served <= {"/walker/markers"}
+        assert layout_topics(layout) - served == set()
         assert {"/joint_states", "/robot_description", "/walker/events", "/controller/state"} <= layout_topics(layout)
 
         # The patterns change while it runs: /clock, excluded now, is withdrawn; a relative pattern is refused.

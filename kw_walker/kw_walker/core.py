@@ -12,7 +12,8 @@ Integrators:
   a flagged step is searched on its dense output (8 sub-intervals, then Illinois root finding)
   to machine precision in time.
 - ``METHOD_THESIS``: explicit Euler at a fixed step; a step across a guard is halved
-  repeatedly (bisection of the last step) down to a minimum step (1e-20 s in the thesis).
+  repeatedly (bisection of the last step) down to a minimum step (1e-20 s in the thesis), or
+  to the resolution of the time (a step h with t + h == t), whichever comes first.
 """
 from __future__ import annotations
 
@@ -553,11 +554,13 @@ def run(st: np.ndarray, cfgi: np.ndarray, cfgf: np.ndarray, p: np.ndarray, k: np
                 hit_i = hit
                 t_hit = t + h
                 ys[:] = ynew
-                if h > cfgf[F_DTMIN]:
+                # Below the resolution of t (t + h == t) halving would move the state without the
+                # time: the crossing is located as finely as t can say.
+                if h > cfgf[F_DTMIN] and t + h != t:
                     h *= 0.5
                     continue
-            elif hit_i >= 0 and (h <= cfgf[F_DTMIN] or not moved):
-                # The step no longer moves the state: the crossing is located.
+            elif hit_i >= 0 and (h <= cfgf[F_DTMIN] or not moved or t + h == t):
+                # The step no longer moves the state (or the time): the crossing is located.
                 hit = hit_i
             if hit >= 0:
                 F[:, :] = 0.0

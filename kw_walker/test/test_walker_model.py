@@ -265,3 +265,33 @@ def test_named_points_are_the_derivation_s_positions():
         want = np.array([np.ravel(f(qi, np.zeros(3), P.as_array())) for qi in q])
         np.testing.assert_allclose(got[name], want, atol=1e-14, err_msg=name)
 
+
+
+
+# States from which the thesis integrator's bisection at a guard once halved its step below the
+# resolution of t (t + h == t): the state kept moving while the time stood still, and the step
+# never ended. Run in a process of its own, so that a relapse fails by its timeout, not by a hang.
+_STUCK_STEPS = """
+import numpy as np
+from kw_walker.analysis import fixed_point
+from kw_walker.model import FallReason, SimConfig, StepMapper, state_from_reduced
+from kw_walker.params import PRESETS
+params, config = PRESETS["default"], SimConfig(integrator="thesis")
+mapper = StepMapper(params, config)
+x_star = fixed_point(params, config).x
+starts = [np.array([0.28188261, -0.96562341, 0.03443327])] + [x_star * s for s in (1.1, 1.2, 1.3, 1.4, 1.5)]
+for x in starts:
+    result = mapper.step(state_from_reduced(x, params.slope))
+    print("walks" if result.ok else result.fall_reason.value)
+"""
+
+
+def test_thesis_integrator_ends_where_its_halving_reaches_the_resolution_of_time():
+    """Each of those steps ends: at a heel strike, or in a fall with its reason."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _STUCK_STEPS], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    outcomes = out.stdout.split()
+    assert len(outcomes) == 6 and FallReason.NONE.value not in outcomes

@@ -17,14 +17,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from kw_contract import topics
+from kw_contract import frames, topics
 from kw_contract.joints import JOINT_NAMES
 
-# Frames of the 3D view: the world the walker walks in, and the URDF's root link (kw_sim_node.urdf).
-FIXED_FRAME = "world"
-ROBOT_ROOT = "hip"
-# Published by the simulator beside its joint states: the walker's shapes in the world.
-MARKERS = "/walker/markers"
+# Frames of the 3D view: the world the walker walks in, and the URDF's root link (kw_contract.frames).
+FIXED_FRAME = frames.WORLD
+ROBOT_ROOT = frames.HIP
 # The live plots' width (s of receive time).
 PLOT_WINDOW = 10.0
 
@@ -41,7 +39,7 @@ def _three_d() -> dict[str, Any]:
         "fixedFrame": FIXED_FRAME,
         "scene": {"transforms": {"showLabel": False}},
         "transforms": {},
-        "topics": {MARKERS: {"visible": True}},
+        "topics": {_topic(topics.WALKER_MARKERS): {"visible": True}},
         "layers": {
             "grid": {"layerId": "foxglove.Grid", "instanceId": "grid", "label": "Grid", "visible": True,
                      "frameId": FIXED_FRAME, "size": 10, "divisions": 20, "lineWidth": 1, "color": "#248eff",
