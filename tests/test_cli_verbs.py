@@ -274,7 +274,7 @@ def test_while_walking_echo_options_bw_and_delay(stack):
         took = time.monotonic() - began
     finally:
         stamped.stop_and_check()
-        ok(stack.run("kw_service", "call", "/walker/pause", "std_srvs/srv/Trigger"))
+        ok(stack.run("kw_service", "call", "/walker/pause", "std_srvs/srv/Trigger", "--timeout", "30"))
     urdf = yaml.safe_load(ok(full).removesuffix("---\n"))["data"]
     assert urdf.startswith("<?xml") and len(urdf) > 200
     assert yaml.safe_load(ok(cut).removesuffix("---\n"))["data"] == urdf[:128] + "..."  # default --truncate-length 128

@@ -140,10 +140,11 @@ def _interrupt_during_start(install: Path, env: dict[str, str], log_dir: Path, n
         f"{name}: exit code {code} after SIGINT {delay} s into its start:\n{node.log()}"
 
 
-@pytest.mark.parametrize("delay", [0.4, 0.7])
+@pytest.mark.parametrize("delay", [0.3, 0.5])
 def test_sigint_while_the_node_starts_ends_it_with_code_0(workspace: Path, installed_env: dict[str, str],
                                                           shm_guard: None, tmp_path: Path, delay: float):
-    # The start takes about 1.2 s: 0.4 s falls in the imports, 0.7 s near the node's making. The
+    # With the kernels compiled ahead of time the start takes 0.6-1 s: 0.3 s falls in the imports,
+    # 0.5 s near the node's making. The
     # first 0.1-0.2 s (the interpreter, the ROS wheels' re-exec, the console script's entry-point
     # lookup) come before any code of the project, where Python's own handler still prints.
     _interrupt_during_start(workspace / "install", installed_env, tmp_path, "sim_node", delay)

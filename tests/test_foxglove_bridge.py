@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import re
 import socket
 import struct
 import threading
@@ -242,7 +243,8 @@ def test_a_viewer_watches_the_stack_through_the_bridge(processes, ros_client):
 
         (description,) = [decode(urdf_channel, payload).data for _, _, payload in viewer.frames(urdf)]
         assert direct["urdf"] and description == direct["urdf"][-1].data
-        joints_in_urdf = {j.get("name") for j in ET.fromstring(description).iter("joint")}
+        # The URDF's moving joints are the contract's (its fixed ones hold the feet to the shanks).
+        joints_in_urdf = {j.get("name") for j in ET.fromstring(description).iter("joint") if j.get("type") != "fixed"}
         assert joints_in_urdf == set(JOINT_NAMES)
 
         events_by_stamp = {stamp_ns(e.header.stamp): e for e in direct["events"]}
@@ -319,7 +321,9 @@ def test_a_port_in_use_or_a_relative_pattern_is_refused_at_start_with_the_reason
         bringup = processes.run("kw_bringup", "sim", "--foxglove", str(port), "--duration", "60", "--no-record",
                                 "--no-animation", "--run-dir", str(run_dir), timeout=120)
     assert bringup.returncode == 1 and time.monotonic() - begun < 60, bringup
-    assert "kw_foxglove exited while starting (exit code 2)" in bringup.stderr and refusal in bringup.stderr
+    # Seen while it started, or just after, when the next node had begun: either way named, with its code.
+    assert re.search(r"kw_foxglove (exited while starting|died) \(exit code 2\)", bringup.stderr), bringup.stderr
+    assert refusal in bringup.stderr
     done = processes.run("kw_foxglove", "--ros-args", "-p", "port:=0", "-p", "include:=/clock,joint_states", timeout=60)
     assert done.returncode == 2, done
     assert "parameter include: pattern 'joint_states' must start with '/'" in done.stderr

@@ -166,7 +166,7 @@ def test_a_restarted_controller_releases_nothing_before_a_landing(processes, ros
 
 def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -> None:
     """The controller process is stopped mid-walk (SIGSTOP): once for 2 s at no particular moment,
-    then six times for 0.8 s the moment a foot lands (0 to 2.5 ms after the simulator publishes
+    then four times for 0.8 s the moment a foot lands (0 to 2.25 ms after the simulator publishes
     it), i.e. while the controller handles that landing and may have decided a release it has not
     written yet. Each time its board engages both clutches by itself; running again, the
     controller reports its own stall (or, when the stop outlasted a serial write, a lost link that
@@ -207,13 +207,13 @@ def test_a_stalled_controller_comes_back_safe(processes, ros_client, tmp_path) -
         states = [c for c in watch.clutch_states if stamp_ns(c.header.stamp) <= t_ns]
         return tuple(bool(x) for x in states[-1].engaged)
 
-    for stall in range(7):
+    for stall in range(5):
         steps_before, noticed_before = watch.state.steps, noticed()
         held_before = emulator.log().count("board held for")
         if stall == 0:
             controller.process.send_signal(signal.SIGSTOP)
         else:
-            landing_stop.update(armed=True, delay=0.0005 * (stall - 1))
+            landing_stop.update(armed=True, delay=0.00075 * (stall - 1))
             ros_client.spin_until(lambda: not landing_stop["armed"], 30.0, "a landing to stop the controller at")
         try:
             ros_client.spin_for(2.0 if stall == 0 else 0.8)

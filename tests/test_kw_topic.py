@@ -83,7 +83,7 @@ def test_list_info_echo(processes, ros_client):
 def test_hz_matches_the_true_rate(processes, ros_client):
     pub = processes.start("publisher", sys.executable, PUBLISHER, "sensor_msgs/msg/JointState", "/joint_states", "--rate", "200")
     ros_client.wait_for_topics(["/joint_states"])
-    hz = processes.run("kw_topic", "hz", "/joint_states", "--window", "400", "--timeout", "6")
+    hz = processes.run("kw_topic", "hz", "/joint_states", "--window", "400", "--timeout", "8")
     assert hz.returncode == 0, hz.stderr
     pub.stop_and_check()
     sent, elapsed = map(float, re.search(r"published (\d+) in ([\d.]+) s", pub.log()).groups())

@@ -65,9 +65,13 @@ def settled(node: Node, probe: Callable[[], Any], min_wait: float) -> Any:
             return value
 
 
-def add_spin_time(parser: argparse.ArgumentParser) -> None:
-    """The ``--spin-time`` option of every subcommand that reads the graph."""
+def add_verb(subparsers: Any, name: str, handler: Callable[..., int], help_text: str) -> argparse.ArgumentParser:
+    """A tool's subcommand ``name`` run by ``handler``, with the ``--spin-time`` option every
+    subcommand that reads the graph has."""
+    parser = subparsers.add_parser(name, help=help_text, description=help_text)
+    parser.set_defaults(handler=handler)
     parser.add_argument("--spin-time", type=float, default=2.0, help="s to wait for discovery (default 2)")
+    return parser
 
 
 def full_name(namespace: str, name: str) -> str:

@@ -12,7 +12,7 @@ from typing import Sequence
 
 from rclpy.node import Node
 
-from kw_tools.graph import GraphError, add_spin_time, node_names, normalize_topic, run_tool, settled
+from kw_tools.graph import GraphError, add_verb, node_names, normalize_topic, run_tool, settled
 
 # An action exists in the graph as hidden services; its goal service names it.
 ACTION_SEND_GOAL = "/_action/send_goal"
@@ -81,15 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of kw_node."""
     parser = argparse.ArgumentParser(prog="kw_node", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    p = sub.add_parser("list", help="list the nodes", description="list the nodes")
-    p.set_defaults(handler=cmd_list)
-    add_spin_time(p)
+    p = add_verb(sub, "list", cmd_list, "list the nodes")
     p.add_argument("-a", "--all", action="store_true", help="also hidden nodes (names starting with '_')")
     p.add_argument("-c", "--count-nodes", action="store_true", help="print only the number of nodes")
-    p = sub.add_parser("info", help="print what a node publishes, subscribes, serves and calls",
-                       description="print what a node publishes, subscribes, serves and calls")
-    p.set_defaults(handler=cmd_info)
-    add_spin_time(p)
+    p = add_verb(sub, "info", cmd_info, "print what a node publishes, subscribes, serves and calls")
     p.add_argument("node_name", help="the node's full name, e.g. /kw_sim_node")
     return parser
 

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.parameter import PARAMETER_SEPARATOR_STRING, get_parameter_value, parameter_dict_from_yaml_file
 from rclpy.parameter import parameter_value_to_python
 
-from kw_tools.graph import GraphError, add_spin_time, call_service, node_names, run_tool, settled, wait_for_node
+from kw_tools.graph import GraphError, add_verb, call_service, node_names, run_tool, settled, wait_for_node
 from kw_tools.interfaces import InterfaceError
 
 # ros2param's words for each parameter type (get's label; describe's and list's type names).
@@ -235,9 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add(name: str, handler, help_text: str, node_optional: bool = False) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(handler=handler)
-        add_spin_time(p)
+        p = add_verb(sub, name, handler, help_text)
         p.add_argument("--timeout", type=float, default=5.0,
                        help="s to wait for the node and for each of its answers (default 5)")
         p.add_argument("node_name", nargs="?" if node_optional else None, help="the node's full name, e.g. /kw_sim_node")

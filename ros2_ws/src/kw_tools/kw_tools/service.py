@@ -24,7 +24,7 @@ from typing import Sequence
 
 from rclpy.node import Node
 
-from kw_tools.graph import GraphError, add_spin_time, call_service, normalize_topic, run_tool, service_type, settled
+from kw_tools.graph import GraphError, add_verb, call_service, normalize_topic, run_tool, service_type, settled
 from kw_tools.interfaces import InterfaceError, import_type, message_from_yaml
 
 # A refused request (success false) in the exit code; 1 stays for errors of the tool's input.
@@ -88,20 +88,14 @@ def build_parser() -> argparse.ArgumentParser:
                                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def add(name: str, handler, help_text: str) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(handler=handler)
-        add_spin_time(p)
-        return p
-
-    p = add("list", cmd_list, "list the services")
+    p = add_verb(sub, "list", cmd_list, "list the services")
     p.add_argument("-t", "--show-types", action="store_true", help="also print each service's type")
     p.add_argument("-c", "--count-services", action="store_true", help="print only the number of services")
     p.add_argument("-a", "--all", action="store_true", help="also hidden services (a part starting with '_')")
-    p = add("type", cmd_type, "print a service's type")
+    p = add_verb(sub, "type", cmd_type, "print a service's type")
     p.add_argument("service_name")
     p.add_argument("--timeout", type=float, default=5.0, help="s to wait for the service (default 5)")
-    p = add("call", cmd_call, "call a service with a request built from YAML values")
+    p = add_verb(sub, "call", cmd_call, "call a service with a request built from YAML values")
     p.add_argument("service_name", help="e.g. /walker/step")
     p.add_argument("service_type", help="e.g. kw_msgs/srv/StepWalker")
     p.add_argument("values", nargs="?", default="{}", help="the request's fields in YAML, e.g. '{steps: 3}'")

@@ -37,7 +37,7 @@ from rclpy.time import Time
 
 from kw_tools.graph import (
     GraphError,
-    add_spin_time,
+    add_verb,
     matching_qos,
     normalize_topic,
     run_tool,
@@ -442,25 +442,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kw_topic", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def add(name: str, handler, help_text: str) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(handler=handler)
-        add_spin_time(p)
-        return p
-
-    p = add("list", cmd_list, "list the topics")
+    p = add_verb(sub, "list", cmd_list, "list the topics")
     p.add_argument("-t", "--show-types", action="store_true", help="also print each topic's type")
-    p = add("info", cmd_info, "print a topic's type and endpoint counts")
+    p = add_verb(sub, "info", cmd_info, "print a topic's type and endpoint counts")
     p.add_argument("topic")
     p.add_argument("-v", "--verbose", action="store_true", help="print every endpoint with its node and QoS")
     p.add_argument("--timeout", type=_positive(float), default=5.0, metavar="S",
                    help="s to wait for the topic (default 5)")
-    p = add("type", cmd_type, "print a topic's type")
+    p = add_verb(sub, "type", cmd_type, "print a topic's type")
     p.add_argument("topic")
-    p = add("find", cmd_find, "list the topics of a type")
+    p = add_verb(sub, "find", cmd_find, "list the topics of a type")
     p.add_argument("topic_type", help="e.g. kw_msgs/msg/GaitEvent")
     p.add_argument("-c", "--count-topics", action="store_true", help="print only the number of topics")
-    p = add("echo", cmd_echo, "print the messages of a topic")
+    p = add_verb(sub, "echo", cmd_echo, "print the messages of a topic")
     p.add_argument("topic")
     p.add_argument("message_type", nargs="?", help="the type, if the topic is not published yet")
     stop = p.add_mutually_exclusive_group()
@@ -475,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-str", action="store_true", help="print string fields as their length only")
     _add_qos(p, "subscribe", "one that matches every publisher")
     _add_timeout(p)
-    p = add("pub", cmd_pub, "publish a message built from YAML values")
+    p = add_verb(sub, "pub", cmd_pub, "publish a message built from YAML values")
     p.add_argument("topic")
     p.add_argument("message_type", help="e.g. std_msgs/msg/String")
     p.add_argument("values", nargs="?", default="{}",
@@ -494,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, handler, text, window in (("hz", cmd_hz, "print the receive rate of a topic", 10000),
                                         ("bw", cmd_bw, "print the bandwidth a topic uses", 100),
                                         ("delay", cmd_delay, "print the delay of a topic's header stamps", 10000)):
-        p = add(name, handler, text)
+        p = add_verb(sub, name, handler, text)
         p.add_argument("topic")
         p.add_argument("-w", "--window", type=_positive(int), default=window,
                        help=f"window of messages for the statistics (default {window})")
