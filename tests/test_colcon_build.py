@@ -99,9 +99,11 @@ def test_first_start_from_the_install_space_compiles_nothing(workspace: Path, in
     assert len(cache) > 20, "kw_walker's install step left no compiled kernels"
     started = time.monotonic()
     node = _start_sim_node(install, installed_env, tmp_path, "sim_node")
-    wait_until(lambda: "walking" in node.log() or not node.running(), 30.0, "the sim node to walk")
-    took = time.monotonic() - started
-    node.stop_and_check()
+    try:
+        wait_until(lambda: "walking" in node.log() or not node.running(), 30.0, "the sim node to walk")
+        took = time.monotonic() - started
+    finally:
+        node.stop_and_check()
     assert "walking" in node.log(), node.log()
     assert "JIT" not in node.log()  # the compiled kernels were copied in and are current
     # Deterministic: no kernel was compiled (numba rewrites an index when it compiles); the time
@@ -132,10 +134,13 @@ def empty_kernel_cache(workspace: Path) -> Iterator[None]:
 def _interrupt_during_start(install: Path, env: dict[str, str], log_dir: Path, name: str, delay: float) -> None:
     """Start the sim node, send SIGINT after ``delay`` s, and check exit code 0 and no traceback."""
     node = _start_sim_node(install, env, log_dir, name)
-    time.sleep(delay)
-    assert node.running(), f"{name} ended before SIGINT:\n{node.log()}"
-    assert "walking" not in node.log(), f"{name} was up before SIGINT; the delay {delay} s is too long"
-    code = node.stop(timeout=15.0)
+    try:
+        time.sleep(delay)
+        assert node.running(), f"{name} ended before SIGINT:\n{node.log()}"
+        up = "walking" in node.log()
+    finally:
+        code = node.stop(timeout=15.0)  # a failed check leaves no node walking behind it
+    assert not up, f"{name} was up before SIGINT; the delay {delay} s is too long"
     assert code == 0 and "Traceback" not in node.log() and "Error" not in node.log(), \
         f"{name}: exit code {code} after SIGINT {delay} s into its start:\n{node.log()}"
 
