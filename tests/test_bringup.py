@@ -40,7 +40,7 @@ def test_simulated_profiles_walk_and_leave_a_run_folder(processes, tmp_path, pro
     if profile == "hil-can" and shutil.which("socat") is None:
         pytest.skip("hil-can needs socat (apt-get install socat); not on this machine")
     run_dir = tmp_path / "run"
-    result = processes.run("kw_bringup", profile, "--duration", "6", "--run-dir", str(run_dir), timeout=180)
+    result = processes.run("kw_bringup", profile, "--duration", "8", "--run-dir", str(run_dir), timeout=180)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = _summary(run_dir)
     assert summary["profile"] == profile and summary["exit_code"] == 0
