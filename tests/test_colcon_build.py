@@ -145,14 +145,17 @@ def _interrupt_during_start(install: Path, env: dict[str, str], log_dir: Path, n
         f"{name}: exit code {code} after SIGINT {delay} s into its start:\n{node.log()}"
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.5])
+@pytest.mark.parametrize("kernels, delay", [("compiled", 0.3), ("jit", 0.7)])
 def test_sigint_while_the_node_starts_ends_it_with_code_0(workspace: Path, installed_env: dict[str, str],
-                                                          shm_guard: None, tmp_path: Path, delay: float):
-    # With the kernels compiled ahead of time the start takes 0.6-1 s: 0.3 s falls in the imports,
-    # 0.5 s near the node's making. The
-    # first 0.1-0.2 s (the interpreter, the ROS wheels' re-exec, the console script's entry-point
-    # lookup) come before any code of the project, where Python's own handler still prints.
-    _interrupt_during_start(workspace / "install", installed_env, tmp_path, "sim_node", delay)
+                                                          shm_guard: None, tmp_path: Path, kernels: str, delay: float):
+    # With the kernels compiled ahead of time the node walks 0.4-0.8 s after its start: 0.3 s falls
+    # in the imports. With numba's JIT (its cache warm, as the install leaves it: what a user
+    # without the compiled module gets) the start takes about 1.2 s, and 0.7 s falls near the
+    # node's making. The first 0.1-0.2 s (the interpreter, the ROS wheels' re-exec, the console
+    # script's entry-point lookup) come before any code of the project, where Python's own handler
+    # still prints.
+    env = installed_env if kernels == "compiled" else dict(installed_env, KW_WALKER_KERNELS="jit")
+    _interrupt_during_start(workspace / "install", env, tmp_path, "sim_node", delay)
 
 
 def test_sigint_while_the_kernels_compile_ends_the_node_with_code_0(workspace: Path, installed_env: dict[str, str],
