@@ -53,6 +53,7 @@ def _compile(out_dir: str) -> None:
     modules = {m: import_module(f".{m}", __package__) for m in ("core", "dynamics")}
     cc = CC(kernels.module_name())
     cc.output_dir = out_dir
+    cc.target_cpu = "host"  # as the JIT compiles; the module's name carries the processor's signature
     for name, (module, signature) in kernels.EXPORTS.items():
         cc.export(name, signature)(getattr(modules[module], name).py_func)
     cc.compile()

@@ -4,9 +4,12 @@ built and current, else numba's JIT.
 The kernels have one source, the numba functions of :mod:`.dynamics` and :mod:`.core`. Compiled
 by numba's JIT they cost every process numba's start (about 0.8 s: numba itself, its registries,
 the cache); :mod:`.aot` compiles the same functions, with the signatures of :data:`EXPORTS`, into
-an extension module that loads in milliseconds without numba. That module's name carries the
-hash of the kernels' sources (:func:`source_hash`), so code compiled from other sources is never
-loaded: a missing or stale module is said once on stderr and the JIT runs instead.
+an extension module that loads in milliseconds without numba, compiled for the processor it is
+built on (as the JIT compiles: for pycc's generic x86-64 a kneed step took twice the JIT's time).
+That module's name carries the hash of the kernels' sources and of the processor's instruction
+sets (:func:`source_hash`), so code compiled from other sources, or for another processor (a
+container image built elsewhere), is never loaded: a missing or stale module is said once on
+stderr and the JIT runs instead.
 
 ``KW_WALKER_KERNELS=jit`` in the environment chooses the JIT without a word (``aot`` or unset:
 the compiled module if current). :func:`using_jit` swaps in the JIT kernels for a block (to fill
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import sys
 from contextlib import contextmanager
 from importlib import import_module
@@ -55,12 +59,25 @@ _HERE = Path(__file__).resolve().parent
 _ENV = "KW_WALKER_KERNELS"
 
 
+def processor_signature() -> str:
+    """The machine's architecture and the instruction sets its processor offers (the ``flags``
+    of /proc/cpuinfo, where Linux has it): what code compiled for this processor may use."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as info:
+            flags = next((line.split(":", 1)[1].split() for line in info if line.startswith("flags")), [])
+    except OSError:
+        flags = []
+    return platform.machine() + ":" + " ".join(sorted(flags))
+
+
 def source_hash() -> str:
-    """SHA-256 (hex) of the kernels' sources and of their exported signatures."""
+    """SHA-256 (hex) of the kernels' sources, their exported signatures and the processor's
+    signature (:func:`processor_signature`)."""
     h = hashlib.sha256()
     for name in SOURCES:
         h.update((_HERE / name).read_bytes())
     h.update(repr(sorted(EXPORTS.items())).encode())
+    h.update(processor_signature().encode())
     return h.hexdigest()
 
 
@@ -94,7 +111,8 @@ def _select() -> tuple[dict[str, Callable], str]:
     except ImportError as exc:
         others = sorted(p.name for p in _HERE.glob(MODULE_PREFIX + "*") if not p.name.startswith(name))
         if isinstance(exc, ModuleNotFoundError) and exc.name == f"{__package__}.{name}":
-            why = (f"the compiled kernels ({', '.join(others)}) were built from other sources than these" if others
+            why = (f"the compiled kernels ({', '.join(others)}) were built from other sources than these "
+                   "or for another processor" if others
                    else "the kernels are not compiled ahead of time")
         else:
             why = f"the compiled kernels {name} could not be loaded ({exc})"

@@ -146,7 +146,8 @@ def test_a_stale_compiled_module_is_said_once_and_the_jit_runs(package_copy: Pat
     assert run.returncode == 0, run.stderr
     stale = kernels.module_path().name
     assert run.stderr.count("kw_walker: ") == 1
-    assert f"the compiled kernels ({stale}) were built from other sources than these" in run.stderr
+    assert f"the compiled kernels ({stale}) were built from other sources than these or for another processor" \
+        in run.stderr
     assert "python -m kw_walker.aot" in run.stderr
     kind, first, again = run.stdout.split()
     assert kind == "jit" and first == again == repr(float(kernels.constants(np.arange(1.0, 10.0))[0]))
